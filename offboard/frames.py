@@ -1,0 +1,165 @@
+"""Frames, rotations and attitude conversions.
+
+Conventions (as MAVLink and PX4):
+- world frame NED (x north, y east, z down), body frame FRD (x forward, y right, z down);
+- quaternions are Hamilton, scalar first ``[w, x, y, z]``, and rotate body FRD vectors into world NED
+  (``v_ned = R(q) @ v_frd``), which is what ATTITUDE_QUATERNION and SET_ATTITUDE_TARGET carry;
+- Euler angles are intrinsic Z-Y-X (yaw, pitch, roll), in radians.
+
+ENU/FLU conversions exist only for the edges (plots in z-up, ROS-style users); nothing inside converts.
+Scalar math on tiny arrays is written out by hand: it is several times faster than generic numpy calls.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+GRAVITY_M_S2 = 9.80665
+
+
+def quat_normalize(q: np.ndarray) -> np.ndarray:
+    """Unit quaternion [w, x, y, z] with w >= 0."""
+    q = np.asarray(q, dtype=float)
+    n = math.sqrt(float(q @ q))
+    if not n > 0.0 or not math.isfinite(n):
+        raise ValueError("quaternion has zero or non-finite norm")
+    q = q / n
+    return -q if q[0] < 0.0 else q
+
+
+def quat_to_rotation(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix R (3x3) with v_ned = R @ v_frd for the quaternion q = [w, x, y, z] (FRD -> NED)."""
+    w, x, y, z = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+    return np.array([
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+    ])
+
+
+def rotation_to_quat(r: np.ndarray) -> np.ndarray:
+    """Quaternion [w, x, y, z] (w >= 0) of a rotation matrix (Shepperd's method, robust near 180 deg)."""
+    m = np.asarray(r, dtype=float)
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
+    return quat_normalize(np.array(q))
+
+
+def euler_to_quat(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+    """Quaternion [w, x, y, z] (FRD -> NED) from Z-Y-X Euler angles."""
+    cr, sr = math.cos(0.5 * roll_rad), math.sin(0.5 * roll_rad)
+    cp, sp = math.cos(0.5 * pitch_rad), math.sin(0.5 * pitch_rad)
+    cy, sy = math.cos(0.5 * yaw_rad), math.sin(0.5 * yaw_rad)
+    return np.array([
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ])
+
+
+def quat_to_euler(q: np.ndarray) -> np.ndarray:
+    """Z-Y-X Euler angles [roll, pitch, yaw] in radians of a quaternion [w, x, y, z] (FRD -> NED)."""
+    w, x, y, z = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    sp = 2.0 * (w * y - z * x)
+    pitch = math.asin(max(-1.0, min(1.0, sp)))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
+
+
+def euler_to_rotation(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+    """R (FRD -> NED) = Rz(yaw) Ry(pitch) Rx(roll)."""
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([
+        [cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy],
+        [cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy],
+        [-sp, sr * cp, cr * cp],
+    ])
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b (apply b first, then a)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ])
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    """Inverse of a unit quaternion."""
+    return np.array([q[0], -q[1], -q[2], -q[3]])
+
+
+def euler_rate_matrix(roll_rad: float, pitch_rad: float) -> np.ndarray:
+    """W(eta): body rates omega_frd = W @ [roll', pitch', yaw'] for Z-Y-X Euler angles."""
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    return np.array([
+        [1.0, 0.0, -sp],
+        [0.0, cr, sr * cp],
+        [0.0, -sr, cr * cp],
+    ])
+
+
+def body_rates_to_euler_rates(roll_rad: float, pitch_rad: float, omega_frd: np.ndarray) -> np.ndarray:
+    """[roll', pitch', yaw'] (rad/s) from body rates (rad/s, FRD); singular at pitch = +-90 deg."""
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp = math.cos(pitch_rad)
+    tp = math.tan(pitch_rad)
+    p, q, r = float(omega_frd[0]), float(omega_frd[1]), float(omega_frd[2])
+    return np.array([
+        p + sr * tp * q + cr * tp * r,
+        cr * q - sr * r,
+        (sr * q + cr * r) / cp,
+    ])
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """Angle wrapped to [-pi, pi)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+# --- edges only: z-up conventions -------------------------------------------------------------------------------
+
+_NED_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+_FRD_FLU = np.diag([1.0, -1.0, -1.0])
+
+
+def ned_to_enu(v_ned: np.ndarray) -> np.ndarray:
+    """NED vector -> ENU vector (east, north, up); its own inverse."""
+    return _NED_ENU @ np.asarray(v_ned, dtype=float)
+
+
+enu_to_ned = ned_to_enu
+
+
+def frd_to_flu(v_frd: np.ndarray) -> np.ndarray:
+    """FRD body vector -> FLU body vector (forward, left, up); its own inverse."""
+    return _FRD_FLU @ np.asarray(v_frd, dtype=float)
+
+
+flu_to_frd = frd_to_flu
+
+
+def yaw_ned_to_enu(yaw_ned_rad: float) -> float:
+    """Heading from north, clockwise (NED) -> angle from east, counter-clockwise (ENU)."""
+    return wrap_pi(math.pi / 2.0 - yaw_ned_rad)

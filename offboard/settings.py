@@ -1,0 +1,267 @@
+"""The settings schemas: vehicle, controller, trajectory, disturbance, scenario.
+
+Each field states its unit, range and meaning (see `offboard.config.spec`); the README's config reference is
+generated from these declarations (`offboard check-config --reference`). Frames: world NED, body FRD.
+Loading goes through `offboard.config.load_file`, which turns any mistake into one line naming file and key.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal, Optional
+
+from .config import ConfigError, load_file, load_settings, load_yaml, resolve_path, section, spec
+from .frames import GRAVITY_M_S2
+
+Vec3 = tuple[float, ...]
+Vec6 = tuple[float, ...]
+
+
+# --- vehicle ----------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, kw_only=True)
+class InnerLoopSettings:
+    """PX4-like attitude and rate loops of the mock autopilot (MC_*_P, MC_*RATE_* analogues)."""
+    attitude_p: Vec3 = spec("1/s", "attitude error -> body rate gain (MC_ROLL_P, MC_PITCH_P, MC_YAW_P)",
+                            [6.5, 6.5, 2.8], min=0.0, max=50.0, shape=3)
+    rate_p: Vec3 = spec("1/s", "body-rate error -> angular acceleration gain", [20.0, 20.0, 8.0],
+                        min=0.0, max=500.0, shape=3)
+    rate_i: Vec3 = spec("1/s^2", "body-rate integral gain", [10.0, 10.0, 4.0], min=0.0, max=1000.0, shape=3)
+    rate_d: Vec3 = spec("-", "body-rate derivative gain", [0.1, 0.1, 0.0], min=0.0, max=10.0, shape=3)
+    rate_integrator_limit: Vec3 = spec("rad/s^2", "anti-windup limit of the rate integrator",
+                                       [3.0, 3.0, 3.0], min=0.0, max=100.0, shape=3)
+    max_rate_deg_s: Vec3 = spec("deg/s", "body-rate limits (MC_ROLLRATE_MAX, ...)", [220.0, 220.0, 200.0],
+                                min=1.0, max=2000.0, shape=3)
+
+
+@dataclass(frozen=True, kw_only=True)
+class VehicleSettings:
+    """A quadrotor in PX4's quad-X layout (motor 1 front-right CCW, 2 rear-left CCW, 3 front-left CW,
+    4 rear-right CW). Gives both the simulated truth and, by default, the controller's nominal model."""
+    name: str = spec("", "vehicle name")
+    mass_kg: float = spec("kg", "take-off mass", min=0.05, max=200.0)
+    inertia_kg_m2: Vec3 = spec("kg m^2", "principal moments of inertia Jxx, Jyy, Jzz (FRD)",
+                               min=1e-5, max=100.0, shape=3)
+    rotor_x_m: float = spec("m", "rotor distance from the centre along body x (forward)", min=0.01, max=5.0)
+    rotor_y_m: float = spec("m", "rotor distance from the centre along body y (right)", min=0.01, max=5.0)
+    max_thrust_per_rotor_n: float = spec("N", "static thrust of one rotor at full command",
+                                         min=0.1, max=1000.0)
+    yaw_moment_per_thrust_m: float = spec("m", "rotor reaction torque per newton of thrust (km/kf)", 0.016,
+                                          min=0.0, max=0.2)
+    motor_time_constant_up_s: float = spec("s", "first-order motor lag when spinning up", 0.0125,
+                                           min=0.0, max=1.0)
+    motor_time_constant_down_s: float = spec("s", "first-order motor lag when spinning down", 0.025,
+                                             min=0.0, max=1.0)
+    drag_n_s_m: Vec3 = spec("N/(m/s)", "linear aerodynamic drag per axis (FRD), F = -D (v - v_wind)",
+                            [0.2, 0.2, 0.4], min=0.0, max=100.0, shape=3)
+    angular_drag_n_m_s: Vec3 = spec("N m/(rad/s)", "linear rotational damping per axis (FRD)",
+                                    [0.002, 0.002, 0.003], min=0.0, max=10.0, shape=3)
+    tilt_max_deg: float = spec("deg", "largest tilt the controller may ask for (MPC_TILTMAX_AIR)", 35.0,
+                               min=1.0, max=89.0)
+    inner_loop: InnerLoopSettings = section(InnerLoopSettings, "PX4-like inner loops of the mock")
+
+    @property
+    def max_total_thrust_n(self) -> float:
+        return 4.0 * self.max_thrust_per_rotor_n
+
+    @property
+    def hover_thrust(self) -> float:
+        """Normalized collective thrust that holds hover (PX4 MPC_THR_HOVER), thrust linear in command."""
+        return self.mass_kg * GRAVITY_M_S2 / self.max_total_thrust_n
+
+    @property
+    def max_torque_frd_n_m(self) -> tuple[float, float, float]:
+        """Torque that a normalized command of 1 means on each body axis (the mock's torque mode scale):
+        two rotors at full thrust against two at zero."""
+        t = self.max_thrust_per_rotor_n
+        return (2.0 * self.rotor_y_m * t, 2.0 * self.rotor_x_m * t, 2.0 * self.yaw_moment_per_thrust_m * t)
+
+    def __post_init__(self) -> None:
+        if self.hover_thrust >= 0.9:
+            raise ValueError(f"max_thrust_per_rotor_n: {self.max_thrust_per_rotor_n:g} N per rotor cannot lift "
+                             f"{self.mass_kg:g} kg with margin (hover thrust {self.hover_thrust:.2f} >= 0.9 of full)")
+
+
+# --- controller -------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, kw_only=True)
+class ObserverSettings:
+    """Linear disturbance observer (paper eq. 14), channels x, y, z (NED), roll, pitch, yaw."""
+    form: Literal["auxiliary", "acceleration"] = spec(
+        "", "auxiliary: momentum-based, needs no measured acceleration; acceleration: the paper's eq. 14 as printed",
+        "auxiliary")
+    gain_per_s: Vec6 = spec("1/s", "observer gain L_d per channel; the estimate error decays as exp(-L_d t)",
+                            [20.0, 20.0, 20.0, 20.0, 20.0, 20.0], min=0.0, max=500.0, min_exclusive=True, shape=6)
+    d_max: Vec6 = spec("N | N m", "bound of the estimate per channel (Assumption 1): forces N, torques N m",
+                       [10.0, 10.0, 10.0, 1.0, 1.0, 1.0], min=0.0, max=1000.0, min_exclusive=True, shape=6)
+
+
+@dataclass(frozen=True, kw_only=True)
+class AllocationSettings:
+    """Translational u -> collective thrust + attitude; rotational u -> body torques."""
+    thrust_min_fraction: float = spec("-", "least collective thrust, as a fraction of the vehicle's maximum",
+                                      0.05, min=0.0, max=0.5)
+    thrust_max_fraction: float = spec("-", "largest collective thrust, as a fraction of the vehicle's maximum",
+                                      0.95, min=0.5, max=1.0)
+    attitude_filter_rad_s: float = spec(
+        "rad/s", "bandwidth of the filter that turns the allocated roll/pitch into smooth references with "
+        "derivatives (torque output only)", 30.0, min=1.0, max=500.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ControllerSettings:
+    """SMC (paper eq. 13) and SMC+DO (eq. 16) in the stable form s = e' + Lambda e. Both laws read the same
+    gains; the only difference is the observer. Channels: x, y, z (NED), roll, pitch, yaw."""
+    lambda_per_s: Vec6 = spec("1/s", "sliding-surface slope Lambda (diagonal, positive definite)",
+                              min=0.0, max=100.0, min_exclusive=True, shape=6)
+    k_switch: Vec6 = spec("m/s^2 | rad/s^2", "switching gain K (acts through M: u gets -M K sat(s/phi))",
+                          min=0.0, max=1000.0, shape=6)
+    k_linear_per_s: Vec6 = spec("1/s", "linear reaching gain K_s of the paper's eq. 18", [0, 0, 0, 0, 0, 0],
+                                min=0.0, max=1000.0, shape=6)
+    boundary_layer: Vec6 = spec("m/s | rad/s", "boundary-layer thickness phi of sat(s/phi) (SMC)",
+                                min=0.0, max=100.0, min_exclusive=True, shape=6)
+    kappa: Vec6 = spec("s/m | s/rad", "slope kappa of tanh(kappa s) (SMC+DO)", min=0.0, max=1000.0,
+                       min_exclusive=True, shape=6)
+    observer: ObserverSettings = section(ObserverSettings, "disturbance observer")
+    allocation: AllocationSettings = section(AllocationSettings, "allocation limits")
+
+
+# --- trajectory -------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, kw_only=True)
+class TrajectorySettings:
+    """A reference with analytic first and second derivatives. Positions NED; altitude is up (-z)."""
+    type: Literal["spiral", "helix", "lemniscate", "hover", "waypoints"] = spec("", "trajectory family")
+    center_ned_m: Vec3 = spec("m", "centre (spiral, helix, lemniscate) or hover point; z is ignored, "
+                              "altitude_m sets height", [0.0, 0.0, 0.0], min=-1e5, max=1e5, shape=3)
+    radius_m: float = spec("m", "radius (spiral, helix) or half-width (lemniscate)", 2.0, min=0.0, max=1e4)
+    radius_rate_m_s: float = spec("m/s", "radius growth (spiral)", 0.0, min=-10.0, max=10.0)
+    omega_rad_s: float = spec("rad/s", "angular rate along the path (spiral, helix, lemniscate)",
+                              2 * math.pi / 15, min=-10.0, max=10.0)
+    altitude_m: float = spec("m", "height above home at t = 0 (up)", 1.0, min=-1e4, max=1e4)
+    climb_rate_m_s: float = spec("m/s", "climb rate (spiral, helix), up positive", 0.0, min=-10.0, max=10.0)
+    yaw_rad: float = spec("rad", "constant yaw (NED heading) offset", 0.0, min=-10.0, max=10.0)
+    yaw_amplitude_rad: float = spec("rad", "yaw oscillation amplitude: yaw = yaw_rad + A sin(omega t)", 0.0,
+                                    min=0.0, max=3.2)
+    yaw_mode: Literal["oscillate", "fixed", "along_path"] = spec(
+        "", "oscillate: A sin(omega t); fixed: yaw_rad; along_path: heading of the velocity", "oscillate")
+    waypoints_ned_m: tuple[Vec3, ...] = spec("m", "waypoints [north, east, down] (waypoints)", [],
+                                             min=-1e5, max=1e5, shape=3)
+    leg_speed_m_s: float = spec("m/s", "mean speed along each waypoint leg (min-jerk timing)", 1.0,
+                                min=0.01, max=30.0)
+    hold_s: float = spec("s", "hold at each waypoint", 0.0, min=0.0, max=3600.0)
+
+
+# --- disturbance ------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, kw_only=True)
+class SinusoidSettings:
+    """Slowly varying lumped disturbance (paper style): offset + amplitude * sin(omega t + phase) per channel.
+    Channels: force north, east, down (N, world NED), torque roll, pitch, yaw (N m, body FRD)."""
+    offset: Vec6 = spec("N | N m", "constant part", [0, 0, 0, 0, 0, 0], min=-1e3, max=1e3, shape=6)
+    amplitude: Vec6 = spec("N | N m", "sinusoid amplitude", [0, 0, 0, 0, 0, 0], min=0.0, max=1e3, shape=6)
+    omega_rad_s: Vec6 = spec("rad/s", "sinusoid frequency", [0, 0, 0, 0, 0, 0], min=0.0, max=100.0, shape=6)
+    phase_rad: Vec6 = spec("rad", "sinusoid phase (pi/2 makes a cosine)", [0, 0, 0, 0, 0, 0],
+                           min=-10.0, max=10.0, shape=6)
+
+
+@dataclass(frozen=True, kw_only=True)
+class GustSettings:
+    """1-cosine gust: wind v(t) = peak/2 (1 - cos(2 pi (t - start)/duration)) along direction, NED."""
+    start_s: float = spec("s", "gust start", 10.0, min=0.0, max=1e5)
+    duration_s: float = spec("s", "gust length", 2.0, min=0.01, max=1e3)
+    peak_ned_m_s: Vec3 = spec("m/s", "peak wind velocity of the gust (NED)", [0.0, 0.0, 0.0],
+                              min=-50.0, max=50.0, shape=3)
+
+
+@dataclass(frozen=True, kw_only=True)
+class DrydenSettings:
+    """Dryden turbulence (MIL-F-8785C low-altitude form), seeded, added to the mean wind."""
+    enabled: bool = spec("", "turn on Dryden turbulence", False)
+    sigma_m_s: Vec3 = spec("m/s", "turbulence intensity per axis (NED)", [0.5, 0.5, 0.25], min=0.0, max=20.0,
+                           shape=3)
+    length_scale_m: Vec3 = spec("m", "turbulence length scale per axis", [200.0, 200.0, 50.0], min=1.0,
+                                max=1e4, shape=3)
+    airspeed_m_s: float = spec("m/s", "airspeed that sets the temporal frequency of the turbulence", 5.0,
+                               min=0.1, max=100.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class DisturbanceSettings:
+    """Everything the world does to the vehicle beyond the nominal model. Wind acts through the drag model."""
+    sinusoid: SinusoidSettings = section(SinusoidSettings, "paper-style slowly varying force/torque")
+    wind_ned_m_s: Vec3 = spec("m/s", "constant mean wind velocity (NED, where the air moves to)",
+                              [0.0, 0.0, 0.0], min=-50.0, max=50.0, shape=3)
+    gust: GustSettings = section(GustSettings, "1-cosine gust")
+    dryden: DrydenSettings = section(DrydenSettings, "Dryden turbulence")
+
+
+# --- scenario ---------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, kw_only=True)
+class MismatchSettings:
+    """Controller's nominal model = truth times these scales (1 = exact model)."""
+    mass_scale: float = spec("-", "nominal mass / true mass", 1.0, min=0.2, max=5.0)
+    inertia_scale: float = spec("-", "nominal inertia / true inertia", 1.0, min=0.2, max=5.0)
+    hover_thrust_scale: float = spec("-", "controller's hover-thrust setting / true hover thrust", 1.0,
+                                     min=0.2, max=5.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScenarioFile:
+    """A simulated experiment: `offboard sim SCENARIO.yaml`. File references are relative to this file."""
+    vehicle: str = spec("", "vehicle file (configs/vehicles/*.yaml)")
+    controller: str = spec("", "controller file (configs/controllers/*.yaml)")
+    trajectory: TrajectorySettings = section(TrajectorySettings, "reference trajectory", default=False)
+    duration_s: float = spec("s", "length of the run", 30.0, min=0.0, max=3600.0, min_exclusive=True)
+    dt_s: float = spec("s", "controller period", 0.01, min=0.0, max=0.1, min_exclusive=True)
+    physics_dt_s: float = spec("s", "physics step of the simulated vehicle", 0.001, min=0.0, max=0.01,
+                               min_exclusive=True)
+    output: Literal["torque", "attitude"] = spec(
+        "", "torque: the unified 6-channel law into the rigid body; attitude: translational law + inner loop",
+        "torque")
+    seed: int = spec("", "seed of every random process in the run", 1, min=0, max=2**32 - 1)
+    disturbance: DisturbanceSettings = section(DisturbanceSettings, "disturbances")
+    mismatch: MismatchSettings = section(MismatchSettings, "model mismatch")
+
+    def __post_init__(self) -> None:
+        if self.physics_dt_s > self.dt_s:
+            raise ValueError(f"physics_dt_s: {self.physics_dt_s:g} s must not exceed dt_s ({self.dt_s:g} s)")
+        ratio = self.dt_s / self.physics_dt_s
+        if abs(ratio - round(ratio)) > 1e-6:
+            raise ValueError(f"dt_s: {self.dt_s:g} s must be a whole multiple of physics_dt_s "
+                             f"({self.physics_dt_s:g} s)")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scenario:
+    """A scenario file with its vehicle and controller files loaded."""
+    path: Path
+    file: ScenarioFile
+    vehicle: VehicleSettings
+    controller: ControllerSettings
+
+
+def load_vehicle(path: str | Path) -> VehicleSettings:
+    return load_file(VehicleSettings, path)
+
+
+def load_controller(path: str | Path) -> ControllerSettings:
+    return load_file(ControllerSettings, path)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Load a scenario and the files it names; any error names the file and key at fault."""
+    sc = load_file(ScenarioFile, path)
+    vehicle = load_vehicle(resolve_path(path, sc.vehicle))
+    controller = load_controller(resolve_path(path, sc.controller))
+    return Scenario(path=Path(path), file=sc, vehicle=vehicle, controller=controller)
+
+
+__all__ = [
+    "ConfigError", "VehicleSettings", "InnerLoopSettings", "ControllerSettings", "ObserverSettings",
+    "AllocationSettings", "TrajectorySettings", "DisturbanceSettings", "SinusoidSettings", "GustSettings",
+    "DrydenSettings", "MismatchSettings", "ScenarioFile", "Scenario", "load_vehicle", "load_controller",
+    "load_scenario", "load_settings", "load_yaml", "Optional",
+]
