@@ -33,6 +33,31 @@ class InnerLoopSettings:
                                        [3.0, 3.0, 3.0], min=0.0, max=100.0, shape=3)
     max_rate_deg_s: Vec3 = spec("deg/s", "body-rate limits (MC_ROLLRATE_MAX, ...)", [220.0, 220.0, 200.0],
                                 min=1.0, max=2000.0, shape=3)
+    yaw_weight: float = spec("-", "yaw priority against tilt in the attitude error (MC_YAW_WEIGHT)", 0.4,
+                             min=0.0, max=1.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PositionLoopSettings:
+    """PX4-like cascaded position controller of the mock (MPC_* analogues): position P -> velocity PID ->
+    acceleration -> thrust vector. Used by the mock's Hold/Position/Takeoff/Land and offboard position setpoints."""
+    position_p: Vec3 = spec("1/s", "position error -> velocity gain, NED (MPC_XY_P, MPC_XY_P, MPC_Z_P)",
+                            [0.95, 0.95, 1.0], min=0.0, max=10.0, shape=3)
+    velocity_p: Vec3 = spec("1/s", "velocity error -> acceleration gain (MPC_XY_VEL_P_ACC, MPC_Z_VEL_P_ACC)",
+                            [1.8, 1.8, 4.0], min=0.0, max=50.0, shape=3)
+    velocity_i: Vec3 = spec("1/s^2", "velocity integral gain (MPC_XY_VEL_I_ACC, MPC_Z_VEL_I_ACC)",
+                            [0.4, 0.4, 2.0], min=0.0, max=50.0, shape=3)
+    velocity_d: Vec3 = spec("-", "velocity derivative gain (MPC_XY_VEL_D_ACC, MPC_Z_VEL_D_ACC)",
+                            [0.2, 0.2, 0.0], min=0.0, max=10.0, shape=3)
+    max_speed_xy_m_s: float = spec("m/s", "horizontal speed limit (MPC_XY_VEL_MAX)", 12.0, min=0.1, max=50.0)
+    max_speed_up_m_s: float = spec("m/s", "climb speed limit (MPC_Z_VEL_MAX_UP)", 3.0, min=0.1, max=20.0)
+    max_speed_down_m_s: float = spec("m/s", "descent speed limit (MPC_Z_VEL_MAX_DN)", 1.5, min=0.1, max=20.0)
+    thrust_min: float = spec("-", "least normalized collective thrust (MPC_THR_MIN)", 0.12, min=0.0, max=0.5)
+    thrust_max: float = spec("-", "largest normalized collective thrust (MPC_THR_MAX)", 1.0, min=0.5, max=1.0)
+    thrust_xy_margin: float = spec("-", "thrust kept for horizontal control at full vertical demand "
+                                   "(MPC_THR_XY_MARG)", 0.3, min=0.0, max=0.5)
+    velocity_derivative_lp_hz: float = spec("Hz", "low-pass cutoff of the velocity derivative (MPC_VELD_LP)",
+                                            5.0, min=0.1, max=100.0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -60,6 +85,7 @@ class VehicleSettings:
     tilt_max_deg: float = spec("deg", "largest tilt the controller may ask for (MPC_TILTMAX_AIR)", 35.0,
                                min=1.0, max=89.0)
     inner_loop: InnerLoopSettings = section(InnerLoopSettings, "PX4-like inner loops of the mock")
+    position_loop: PositionLoopSettings = section(PositionLoopSettings, "PX4-like position controller of the mock")
 
     @property
     def max_total_thrust_n(self) -> float:
@@ -260,7 +286,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 __all__ = [
-    "ConfigError", "VehicleSettings", "InnerLoopSettings", "ControllerSettings", "ObserverSettings",
+    "ConfigError", "VehicleSettings", "InnerLoopSettings", "PositionLoopSettings", "ControllerSettings", "ObserverSettings",
     "AllocationSettings", "TrajectorySettings", "DisturbanceSettings", "SinusoidSettings", "GustSettings",
     "DrydenSettings", "MismatchSettings", "ScenarioFile", "Scenario", "load_vehicle", "load_controller",
     "load_scenario", "load_settings", "load_yaml", "Optional",

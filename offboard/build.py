@@ -1,0 +1,98 @@
+"""Glue from validated settings to the pure objects: controller, trajectory, feasibility check.
+
+Kept apart from `control/` so the control law never imports the config layer.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from . import trajectory as trajectories
+from .config import ConfigError
+from .control.allocation import Allocator
+from .control.law import SlidingModeController, SlidingModeGains
+from .control.model import UnifiedModel
+from .control.observer import DisturbanceObserver
+from .frames import GRAVITY_M_S2
+from .settings import ControllerSettings, MismatchSettings, TrajectorySettings, VehicleSettings
+
+LAWS = ("smc", "smc_do")
+
+
+def build_controller(vehicle: VehicleSettings, ctrl: ControllerSettings, law: str, output: str,
+                     mismatch: MismatchSettings | None = None, hover_thrust: float | None = None
+                     ) -> SlidingModeController:
+    """SMC ('smc': sat switching, no observer) or SMC+DO ('smc_do': tanh switching + observer).
+
+    The nominal model is the vehicle file scaled by `mismatch`; `hover_thrust` (PX4 MPC_THR_HOVER) defaults to the
+    vehicle's physical hover thrust times mismatch.hover_thrust_scale."""
+    if law not in LAWS:
+        raise ValueError(f"unknown controller {law!r} (choose from {', '.join(LAWS)})")
+    mm = mismatch or MismatchSettings()
+    mass = vehicle.mass_kg * mm.mass_scale
+    inertia = np.asarray(vehicle.inertia_kg_m2) * mm.inertia_scale
+    model = UnifiedModel(mass, inertia)
+    gains = SlidingModeGains(ctrl.lambda_per_s, ctrl.k_switch, ctrl.boundary_layer, ctrl.kappa,
+                             ctrl.k_linear_per_s)
+    hover = hover_thrust if hover_thrust is not None else vehicle.hover_thrust * mm.hover_thrust_scale
+    # the nominal thrust model: normalized thrust hover at nominal m g -> max thrust the controller believes in
+    max_rotor_n = mass * GRAVITY_M_S2 / (4.0 * hover)
+    al = ctrl.allocation
+    allocator = Allocator(mass, max_rotor_n, vehicle.rotor_x_m, vehicle.rotor_y_m, vehicle.yaw_moment_per_thrust_m,
+                          math.radians(vehicle.tilt_max_deg), hover, al.thrust_min_fraction,
+                          al.thrust_max_fraction)
+    observer = None
+    if law == "smc_do":
+        ob = ctrl.observer
+        channels = (0, 1, 2, 3, 4, 5) if output == "torque" else (0, 1, 2)
+        observer = DisturbanceObserver(model, ob.gain_per_s, ob.d_max, ob.form, channels)
+    return SlidingModeController(model, gains, allocator, observer, "tanh" if law == "smc_do" else "sat",
+                                 output, al.attitude_filter_rad_s)
+
+
+def build_trajectory(ts: TrajectorySettings, file: str | Path, duration_s: float | None = None
+                     ) -> trajectories.Trajectory:
+    """The trajectory of a settings block; a wrong combination becomes a ConfigError naming file and key."""
+    try:
+        return trajectories.from_settings(ts, duration_s)
+    except ValueError as exc:
+        key, _, msg = str(exc).partition(": ")
+        raise ConfigError(f"{file}: trajectory.{key}: {msg}") from None
+
+
+def check_feasible(traj: trajectories.Trajectory, ts: TrajectorySettings, vehicle: VehicleSettings,
+                   ctrl: ControllerSettings, duration_s: float, file: str | Path) -> None:
+    """Refuse a reference whose feed-forward alone needs more thrust or tilt than the vehicle allows.
+
+    Samples the reference acceleration every 10 ms; needs m |a - g e3| <= 0.9 * thrust limit and tilt <= the
+    vehicle's tilt_max_deg, leaving the rest for feedback and disturbances."""
+    t_max = 0.9 * ctrl.allocation.thrust_max_fraction * vehicle.max_total_thrust_n
+    tan_tilt = math.tan(math.radians(vehicle.tilt_max_deg))
+    worst_thrust, worst_tilt = 0.0, 0.0
+    a_h_peak = 0.0
+    for t in np.arange(0.0, duration_s + 1e-9, 0.01):
+        a = traj.sample(float(t)).acceleration_ned_m_s2
+        f_up = vehicle.mass_kg * (GRAVITY_M_S2 - a[2])
+        f_h = vehicle.mass_kg * math.hypot(a[0], a[1])
+        a_h_peak = max(a_h_peak, math.hypot(a[0], a[1]))
+        worst_thrust = max(worst_thrust, math.hypot(f_up, f_h))
+        worst_tilt = max(worst_tilt, f_h / f_up if f_up > 0 else math.inf)
+    if worst_thrust <= t_max and worst_tilt <= tan_tilt:
+        return
+    # horizontal acceleration the limits leave, for the allowed range in the message
+    f_up_hover = vehicle.mass_kg * GRAVITY_M_S2
+    a_h_ok = min(math.sqrt(max(t_max ** 2 - f_up_hover ** 2, 0.0)), f_up_hover * tan_tilt) / vehicle.mass_kg
+    why = (f"needs {worst_thrust:.1f} N peak thrust (limit {t_max:.1f} N) or "
+           f"{math.degrees(math.atan(worst_tilt)):.0f} deg tilt (limit {vehicle.tilt_max_deg:g} deg)")
+    if ts.type in ("spiral", "helix", "lemniscate") and ts.radius_m > 0:
+        scale = 2.0 if ts.type == "lemniscate" else 1.0  # Gerono's east term runs at 2 w
+        w_ok = math.sqrt(a_h_ok / (ts.radius_m * scale * scale)) if ts.type == "lemniscate" else \
+            math.sqrt(a_h_ok / ts.radius_m)
+        raise ConfigError(f"{file}: trajectory.omega_rad_s: {ts.omega_rad_s:g} rad/s is too fast for this vehicle: "
+                          f"{why}; allowed |omega| <= {w_ok:.3f} rad/s at radius {ts.radius_m:g} m")
+    if ts.type == "waypoints":
+        raise ConfigError(f"{file}: trajectory.leg_speed_m_s: {ts.leg_speed_m_s:g} m/s is too fast for this "
+                          f"vehicle: {why}")
+    raise ConfigError(f"{file}: trajectory: the vehicle cannot fly this reference: {why}")

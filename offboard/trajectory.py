@@ -1,0 +1,162 @@
+"""Reference trajectories with analytic first and second derivatives, each `sample(t_s) -> Reference`.
+
+Positions NED (m); altitude is up, so z_ned = -altitude. Yaw is the NED heading (rad). Time t_s = 0 is the start
+of tracking. The paper's ascending spiral maps its x, y to north, east and its z (up) to -z_ned.
+"""
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+
+from .control.types import Reference
+
+
+class Trajectory(Protocol):
+    duration_s: float | None
+
+    def sample(self, t_s: float) -> Reference: ...
+
+
+class _Yaw:
+    """Yaw profile: constant, sinusoidal (offset + A sin(w t)), or along the horizontal velocity."""
+
+    def __init__(self, mode: str, offset_rad: float, amplitude_rad: float, omega_rad_s: float) -> None:
+        self.mode, self.offset, self.amp, self.omega = mode, offset_rad, amplitude_rad, omega_rad_s
+
+    def sample(self, t_s: float, vel: np.ndarray, acc: np.ndarray, jerk: np.ndarray) -> tuple[float, float, float]:
+        if self.mode == "oscillate":
+            w = self.omega
+            return (self.offset + self.amp * math.sin(w * t_s), self.amp * w * math.cos(w * t_s),
+                    -self.amp * w * w * math.sin(w * t_s))
+        if self.mode == "along_path":
+            vn, ve, an, ae, jn, je = vel[0], vel[1], acc[0], acc[1], jerk[0], jerk[1]
+            sq = vn * vn + ve * ve
+            if sq < 1e-9:
+                return self.offset, 0.0, 0.0
+            num = vn * ae - ve * an
+            rate = num / sq
+            num_dot = vn * je - ve * jn
+            sq_dot = 2.0 * (vn * an + ve * ae)
+            return math.atan2(ve, vn) + self.offset, rate, (num_dot * sq - num * sq_dot) / (sq * sq)
+        return self.offset, 0.0, 0.0
+
+
+class Spiral:
+    """Ascending spiral: r(t) = r0 + r' t around a centre, altitude h0 + climb t (paper section 4).
+
+    The helix is the special case r' = 0."""
+
+    def __init__(self, center_ned_m, radius_m: float, omega_rad_s: float, altitude_m: float,
+                 climb_rate_m_s: float = 0.0, radius_rate_m_s: float = 0.0, yaw: _Yaw | None = None,
+                 duration_s: float | None = None) -> None:
+        self.c = np.asarray(center_ned_m, dtype=float)
+        self.r0, self.rd, self.w = radius_m, radius_rate_m_s, omega_rad_s
+        self.h0, self.climb = altitude_m, climb_rate_m_s
+        self.yaw = yaw or _Yaw("fixed", 0.0, 0.0, 0.0)
+        self.duration_s = duration_s
+
+    def sample(self, t_s: float) -> Reference:
+        w, r, rd = self.w, self.r0 + self.rd * t_s, self.rd
+        c, s = math.cos(w * t_s), math.sin(w * t_s)
+        pos = np.array([self.c[0] + r * c, self.c[1] + r * s, -(self.h0 + self.climb * t_s)])
+        vel = np.array([rd * c - r * w * s, rd * s + r * w * c, -self.climb])
+        acc = np.array([-2 * rd * w * s - r * w * w * c, 2 * rd * w * c - r * w * w * s, 0.0])
+        jerk = np.array([-3 * rd * w * w * c + r * w ** 3 * s, -3 * rd * w * w * s - r * w ** 3 * c, 0.0])
+        yaw, yaw_rate, yaw_acc = self.yaw.sample(t_s, vel, acc, jerk)
+        return Reference(pos, vel, acc, yaw, yaw_rate, yaw_acc)
+
+
+class Lemniscate:
+    """Figure eight (lemniscate of Gerono): north = a sin(w t), east = (a/2) sin(2 w t), constant altitude."""
+
+    def __init__(self, center_ned_m, half_width_m: float, omega_rad_s: float, altitude_m: float,
+                 yaw: _Yaw | None = None, duration_s: float | None = None) -> None:
+        self.c = np.asarray(center_ned_m, dtype=float)
+        self.a, self.w, self.h0 = half_width_m, omega_rad_s, altitude_m
+        self.yaw = yaw or _Yaw("fixed", 0.0, 0.0, 0.0)
+        self.duration_s = duration_s
+
+    def sample(self, t_s: float) -> Reference:
+        a, w = self.a, self.w
+        s1, c1 = math.sin(w * t_s), math.cos(w * t_s)
+        s2, c2 = math.sin(2 * w * t_s), math.cos(2 * w * t_s)
+        pos = np.array([self.c[0] + a * s1, self.c[1] + 0.5 * a * s2, -self.h0])
+        vel = np.array([a * w * c1, a * w * c2, 0.0])
+        acc = np.array([-a * w * w * s1, -2 * a * w * w * s2, 0.0])
+        jerk = np.array([-a * w ** 3 * c1, -4 * a * w ** 3 * c2, 0.0])
+        yaw, yaw_rate, yaw_acc = self.yaw.sample(t_s, vel, acc, jerk)
+        return Reference(pos, vel, acc, yaw, yaw_rate, yaw_acc)
+
+
+class Hover:
+    """Hold a point (NED) and a heading."""
+
+    def __init__(self, position_ned_m, yaw_rad: float = 0.0, duration_s: float | None = None) -> None:
+        self.p = np.asarray(position_ned_m, dtype=float)
+        self.yaw_rad = yaw_rad
+        self.duration_s = duration_s
+
+    def sample(self, t_s: float) -> Reference:
+        return Reference(self.p.copy(), np.zeros(3), np.zeros(3), self.yaw_rad, 0.0, 0.0)
+
+
+def min_jerk(tau: float) -> tuple[float, float, float]:
+    """Minimum-jerk blend s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 on [0, 1] with s', s'' (per unit tau)."""
+    tau = min(max(tau, 0.0), 1.0)
+    t2, t3 = tau * tau, tau * tau * tau
+    return (10 * t3 - 15 * t3 * tau + 6 * t3 * t2, 30 * t2 - 60 * t3 + 30 * t2 * t2, 60 * tau - 180 * t2 + 120 * t3)
+
+
+class Waypoints:
+    """Straight legs between waypoints (NED), each timed by a minimum-jerk profile (rest to rest), with an
+    optional hold at each waypoint. Leg duration = leg length / mean speed."""
+
+    def __init__(self, waypoints_ned_m, leg_speed_m_s: float, hold_s: float = 0.0, yaw_rad: float = 0.0) -> None:
+        pts = np.asarray(waypoints_ned_m, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 1:
+            raise ValueError("waypoints_ned_m: need at least one [north, east, down] waypoint")
+        self.pts, self.yaw_rad, self.hold_s = pts, yaw_rad, hold_s
+        self.legs = []  # (t_start, duration, p0, p1)
+        t = 0.0
+        for p0, p1 in zip(pts[:-1], pts[1:]):
+            length = float(np.linalg.norm(p1 - p0))
+            dur = max(length / leg_speed_m_s, 1e-3)
+            self.legs.append((t, dur, p0, p1))
+            t += dur + hold_s
+        self.duration_s = t
+
+    def sample(self, t_s: float) -> Reference:
+        zero = np.zeros(3)
+        for t0, dur, p0, p1 in self.legs:
+            if t_s < t0:
+                return Reference(p0.copy(), zero.copy(), zero.copy(), self.yaw_rad)
+            if t_s <= t0 + dur:
+                s, sd, sdd = min_jerk((t_s - t0) / dur)
+                d = p1 - p0
+                return Reference(p0 + s * d, sd / dur * d, sdd / (dur * dur) * d, self.yaw_rad)
+        return Reference(self.pts[-1].copy(), zero.copy(), zero.copy(), self.yaw_rad)
+
+    @property
+    def peak_acceleration_m_s2(self) -> float:
+        """Largest acceleration over the legs: 10/sqrt(3) * length / duration^2 for a min-jerk leg."""
+        return max((10 / math.sqrt(3) * float(np.linalg.norm(p1 - p0)) / d ** 2 for _, d, p0, p1 in self.legs),
+                   default=0.0)
+
+
+def from_settings(ts, duration_s: float | None = None) -> Trajectory:
+    """Build the trajectory an `offboard.settings.TrajectorySettings` describes."""
+    yaw = _Yaw(ts.yaw_mode, ts.yaw_rad, ts.yaw_amplitude_rad, ts.omega_rad_s)
+    if ts.type in ("spiral", "helix"):
+        return Spiral(ts.center_ned_m, ts.radius_m, ts.omega_rad_s, ts.altitude_m, ts.climb_rate_m_s,
+                      ts.radius_rate_m_s if ts.type == "spiral" else 0.0, yaw, duration_s)
+    if ts.type == "lemniscate":
+        return Lemniscate(ts.center_ned_m, ts.radius_m, ts.omega_rad_s, ts.altitude_m, yaw, duration_s)
+    if ts.type == "hover":
+        return Hover((ts.center_ned_m[0], ts.center_ned_m[1], -ts.altitude_m), ts.yaw_rad, duration_s)
+    if ts.type == "waypoints":
+        if ts.yaw_mode != "fixed":
+            raise ValueError("yaw_mode: waypoints fly with a fixed yaw (yaw_mode: fixed)")
+        return Waypoints(ts.waypoints_ned_m, ts.leg_speed_m_s, ts.hold_s, ts.yaw_rad)
+    raise ValueError(f"type: unknown trajectory type {ts.type!r}")
