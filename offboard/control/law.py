@@ -75,6 +75,18 @@ class SlidingModeController:
         u = (m_block * acc if np.ndim(m_block) == 0 else m_block @ acc) + c_qd + g - d_hat
         return u, s
 
+    def generalized_law(self, q: np.ndarray, q_dot: np.ndarray, q_d: np.ndarray, q_d_dot: np.ndarray,
+                        q_d_ddot: np.ndarray, d_hat: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The paper's law on all six channels of the fully actuated model (no allocation): (u, s)."""
+        d_hat = np.zeros(6) if d_hat is None else d_hat
+        e = wrap_angle_error(q - q_d)
+        e_dot = q_dot - q_d_dot
+        m_eta, c_qd, _, _ = self.model.rotational_terms(q[3:], q_dot[3:])
+        u_p, s_p = self._law(slice(0, 3), self.model.mass_kg, 0.0, self.model.gravity_vector[:3], e[:3],
+                             e_dot[:3], q_d_ddot[:3], d_hat[:3])
+        u_eta, s_eta = self._law(slice(3, 6), m_eta, c_qd, 0.0, e[3:], e_dot[3:], q_d_ddot[3:], d_hat[3:])
+        return np.concatenate((u_p, u_eta)), np.concatenate((s_p, s_eta))
+
     def update(self, t_s: float, state: VehicleState, ref: Reference) -> ControlOutput:
         """One tick: state sample at t_s (s, autopilot time) and reference -> setpoint and diagnostics."""
         dt_s = 0.0 if self._t_prev is None else max(t_s - self._t_prev, 0.0)

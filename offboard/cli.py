@@ -1,0 +1,46 @@
+"""`offboard` command line: sim | check-config (and the flight commands registered in offboard/commands/).
+
+Every user mistake ends in one line on stderr and exit code 2; no tracebacks.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from .config import ConfigError
+
+# subcommand modules, each with add_parser(sub) -> sets func(args) -> exit code
+COMMANDS = ("sim", "check_config", "fly", "demo", "report")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="offboard", description="SMC + disturbance-observer offboard control "
+                                     "for PX4 / ArduPilot multicopters")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f".commands.{name}", __package__)
+        except ModuleNotFoundError as exc:
+            if exc.name != f"{__package__}.commands.{name}":
+                raise
+            continue
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ConfigError as exc:
+        print(f"offboard: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("offboard: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

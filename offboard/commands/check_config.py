@@ -1,0 +1,44 @@
+"""`offboard check-config FILE...`: validate config files; `--reference` prints the config reference."""
+from __future__ import annotations
+
+import argparse
+
+from ..config import describe, load_yaml
+from ..settings import ControllerSettings, ScenarioFile, VehicleSettings, load_controller, load_scenario, \
+    load_vehicle
+
+KINDS = {"scenario": load_scenario, "vehicle": load_vehicle, "controller": load_controller}
+REFERENCE = {"vehicle": VehicleSettings, "controller": ControllerSettings, "scenario": ScenarioFile}
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("check-config", help="validate config files (kind guessed from the folder or keys)")
+    p.add_argument("files", nargs="*")
+    p.add_argument("--kind", choices=sorted(KINDS), help="file kind (default: from the folder name)")
+    p.add_argument("--reference", action="store_true", help="print every key with unit, range and meaning")
+    p.set_defaults(func=run)
+
+
+def guess_kind(path: str) -> str:
+    for kind in KINDS:
+        if f"{kind}s/" in path.replace("\\", "/"):
+            return kind
+    data = load_yaml(path)
+    if isinstance(data, dict) and "trajectory" in data:
+        return "scenario"
+    if isinstance(data, dict) and "mass_kg" in data:
+        return "vehicle"
+    return "controller"
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.reference:
+        for kind, cls in REFERENCE.items():
+            print(f"\n## {kind}\n\n| key | default | allowed | meaning |\n|---|---|---|---|")
+            for key, default, rng, desc in describe(cls):
+                print(f"| `{key}` | {default} | {rng} | {desc} |")
+        return 0
+    for f in args.files:
+        KINDS[args.kind or guess_kind(f)](f)
+        print(f"{f}: ok")
+    return 0

@@ -1,0 +1,51 @@
+"""`offboard sim SCENARIO.yaml`: the in-process closed loop (no sockets), one or several controllers."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ..build import LAWS
+from ..report import metrics, plot, table
+from ..settings import load_scenario
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sim", help="simulate a scenario in-process and print the tracking metrics")
+    p.add_argument("scenario", help="scenario file, e.g. configs/scenarios/paper_spiral.yaml")
+    p.add_argument("--controller", default="smc,smc_do",
+                   help="smc | smc_do | a comma-separated list for a side-by-side table (default smc,smc_do)")
+    p.add_argument("--output", choices=("torque", "attitude"), default=None,
+                   help="torque: unified 6-channel law into the rigid body; attitude: translational law + "
+                        "PX4-like inner loop (default: the scenario's)")
+    p.add_argument("--json", metavar="PATH", help="write the metrics as JSON")
+    p.add_argument("--plots", metavar="DIR", help="write PNG figures into DIR")
+    p.set_defaults(func=run)
+
+
+def parse_controllers(text: str) -> list[str]:
+    laws = [c.strip() for c in text.split(",") if c.strip()]
+    bad = [c for c in laws if c not in LAWS]
+    if bad or not laws:
+        raise SystemExit(f"offboard: --controller: {','.join(bad) or text!r} is not one of {', '.join(LAWS)}")
+    return laws
+
+
+def run(args: argparse.Namespace) -> int:
+    from mock_autopilot.sim import run_scenario  # the bundled vehicle, only when simulating
+
+    laws = parse_controllers(args.controller)
+    scenario = load_scenario(args.scenario)
+    results = [run_scenario(scenario, law, args.output) for law in laws]
+    runs = [metrics(r.series()) for r in results]
+    print(f"scenario {args.scenario}: {scenario.file.duration_s:g} s, dt {scenario.file.dt_s:g} s, "
+          f"vehicle {scenario.vehicle.name}")
+    print(table(runs))
+    if args.json:
+        doc = runs[0] if len(runs) == 1 else {"runs": runs}
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+    if args.plots:
+        files = plot([r.series() for r in results], args.plots)
+        print(f"plots: {', '.join(str(f) for f in files)}")
+    return 0
