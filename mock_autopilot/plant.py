@@ -48,6 +48,7 @@ class Plant:
         self._thrust_full_n = vehicle.max_total_thrust_n
         self._tau_scale = tuple(float(v) for v in vehicle.max_torque_frd_n_m)
         self._steps = 0
+        self._yaw_held = False
         self._ext_force: tuple = _ZERO
         self._ext_torque: tuple = _ZERO
         self._wind: tuple = _ZERO
@@ -99,15 +100,18 @@ class Plant:
                             acceleration_ned_m_s2: Sequence[float | None] | None = None,
                             yaw_rad: float | None = None) -> None:
         """Position (m), velocity (m/s), acceleration (m/s^2) setpoints NED, None (whole or per axis) = not
-        controlled; yaw None holds the heading at the time of the call."""
-        if self._mode != "position":
-            self._enter("position")
+        controlled; yaw None holds the heading of the first such call (repeated calls keep holding it)."""
+        was_position = self._mode == "position"
+        self._enter("position")
         self._pos_sp = None if position_ned_m is None else tuple(position_ned_m)
         self._vel_sp = None if velocity_ned_m_s is None else tuple(velocity_ned_m_s)
         self._acc_sp = None if acceleration_ned_m_s2 is None else tuple(acceleration_ned_m_s2)
-        if yaw_rad is None:
-            yaw_rad = _yaw_of(self.dynamics.quaternion_tuple)
-        self._yaw_sp = float(yaw_rad)
+        if yaw_rad is not None:
+            self._yaw_sp = float(yaw_rad)
+            self._yaw_held = False
+        elif not (was_position and self._yaw_held):
+            self._yaw_sp = _yaw_of(self.dynamics.quaternion_tuple)   # hold the heading from now on
+            self._yaw_held = True
 
     def _enter(self, mode: str) -> None:
         if mode != self._mode:

@@ -108,3 +108,12 @@ def test_hover_thrust_hover_in_plant(x500):
     assert p.state.position_ned_m[2] == pytest.approx(-5.0, abs=1e-9)
     assert p.state.acceleration_ned_m_s2 == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
     assert p.last_thrust_n == pytest.approx(x500.mass_kg * GRAVITY_M_S2)
+
+
+def test_position_target_yaw_none_holds_heading(x500):
+    p = Plant(x500, None, position_ned_m=(0.0, 0.0, -5.0), yaw_rad=0.3)
+    p.set_position_target(position_ned_m=(0.0, 0.0, -5.0))
+    for _ in range(500):
+        p.set_position_target(position_ned_m=(0.0, 0.0, -5.0))   # streamed, as the MAVLink intake does
+        p.step()
+    assert quat_to_euler(p.state.quaternion)[2] == pytest.approx(0.3, abs=1e-6)
