@@ -3,12 +3,16 @@ from __future__ import annotations
 
 import argparse
 
-from ..config import describe, load_yaml
-from ..settings import ControllerSettings, ScenarioFile, VehicleSettings, load_controller, load_scenario, \
-    load_vehicle
+from ..config import describe, load_file, load_yaml
+from ..settings import ControllerSettings, ScenarioFile, TrajectorySettings, VehicleSettings, load_controller, \
+    load_scenario, load_vehicle
 
-KINDS = {"scenario": load_scenario, "vehicle": load_vehicle, "controller": load_controller}
-REFERENCE = {"vehicle": VehicleSettings, "controller": ControllerSettings, "scenario": ScenarioFile}
+KINDS = {"scenario": load_scenario, "vehicle": load_vehicle, "controller": load_controller,
+         "trajectory": lambda path: load_file(TrajectorySettings, path)}
+FOLDERS = {"scenarios": "scenario", "vehicles": "vehicle", "controllers": "controller",
+           "trajectories": "trajectory"}
+REFERENCE = {"vehicle": VehicleSettings, "controller": ControllerSettings, "scenario": ScenarioFile,
+             "trajectory": TrajectorySettings}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -20,8 +24,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def guess_kind(path: str) -> str:
-    for kind in KINDS:
-        if f"{kind}s/" in path.replace("\\", "/"):
+    parts = path.replace("\\", "/").split("/")
+    for folder, kind in FOLDERS.items():
+        if folder in parts[:-1]:
             return kind
     data = load_yaml(path)
     if isinstance(data, dict) and "trajectory" in data:

@@ -1,0 +1,87 @@
+"""Bad config files end with one line naming the file, the key and the allowed range, exit code 2."""
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def make_scenario(tmp_path: Path, scenario_edit=None, controller_edit=None, vehicle_edit=None) -> Path:
+    for sub in ("vehicles", "controllers", "scenarios"):
+        (tmp_path / sub).mkdir()
+    vehicle = yaml.safe_load((ROOT / "configs/vehicles/x500.yaml").read_text())
+    ctrl = yaml.safe_load((ROOT / "configs/controllers/paper_smc.yaml").read_text())
+    sc = yaml.safe_load((ROOT / "configs/scenarios/paper_spiral.yaml").read_text())
+    for data, edit in ((vehicle, vehicle_edit), (ctrl, controller_edit), (sc, scenario_edit)):
+        if edit:
+            edit(data)
+    (tmp_path / "vehicles/x500.yaml").write_text(yaml.safe_dump(vehicle))
+    (tmp_path / "controllers/paper_smc.yaml").write_text(yaml.safe_dump(ctrl))
+    path = tmp_path / "scenarios/s.yaml"
+    path.write_text(yaml.safe_dump(sc))
+    return path
+
+
+def run_sim(path: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "offboard", "sim", str(path), "--controller", "smc"],
+                          capture_output=True, text=True, cwd=ROOT, timeout=120)
+
+
+def set_in(d, dotted, value):
+    keys = dotted.split(".")
+    for k in keys[:-1]:
+        d = d.setdefault(k, {})
+    d[keys[-1]] = value
+
+
+CASES = [
+    # (which file, edit, file name in message, key in message, words that must appear)
+    ("scenario", lambda d: set_in(d, "duration", 30), "s.yaml", "duration", "unknown key"),
+    ("vehicle", lambda d: d.update(mass_g=2064), "x500.yaml", "mass_g", "unknown key"),
+    ("vehicle", lambda d: d.update(mass_kg="2064 g"), "x500.yaml", "mass_kg", "kg"),
+    ("controller", lambda d: d["k_switch"].__setitem__(0, -1.0), "paper_smc.yaml", "k_switch[0]", "[0, 1000]"),
+    ("controller", lambda d: d["lambda_per_s"].__setitem__(4, 0.0), "paper_smc.yaml", "lambda_per_s[4]",
+     "(0, 100] 1/s"),
+    ("controller", lambda d: d.update(lambda_per_s=[1.0, 1.0, 1.0]), "paper_smc.yaml", "lambda_per_s",
+     "list of 6"),
+    ("scenario", lambda d: d.update(dt_s=0.0), "s.yaml", "dt_s", "(0, 0.1] s"),
+    ("scenario", lambda d: d.update(dt_s=-0.01), "s.yaml", "dt_s", "(0, 0.1] s"),
+    ("scenario", lambda d: set_in(d, "trajectory.omega_rad_s", 3.0), "s.yaml", "trajectory.omega_rad_s",
+     "allowed |omega| <="),
+    ("scenario", lambda d: set_in(d, "output", "thrust"), "s.yaml", "output", "torque, attitude"),
+    ("controller", lambda d: set_in(d, "observer.gain_per_s", [20, 20, 20, 20, 20, "fast"]), "paper_smc.yaml",
+     "observer.gain_per_s[5]", "1/s"),
+]
+
+
+@pytest.mark.parametrize("which,edit,fname,key,words", CASES)
+def test_bad_config_is_one_line_exit_2(tmp_path, which, edit, fname, key, words):
+    kwargs = {f"{which}_edit": edit}
+    path = make_scenario(tmp_path, **kwargs)
+    p = run_sim(path)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1, p.stderr
+    assert "Traceback" not in p.stderr
+    line = lines[0]
+    assert fname in line and f": {key}:" in line and words in line, line
+
+
+def test_missing_and_malformed_files(tmp_path):
+    p = run_sim(tmp_path / "nope.yaml")
+    assert p.returncode == 2 and "nope.yaml: cannot read file" in p.stderr
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("vehicle: [unclosed\n")
+    p = run_sim(bad)
+    assert p.returncode == 2 and "bad.yaml: line" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+def test_check_config_accepts_the_shipped_files():
+    files = [str(p) for p in sorted((ROOT / "configs").glob("*/*.yaml")) if "missions" not in str(p)]
+    p = subprocess.run([sys.executable, "-m", "offboard", "check-config", *files], capture_output=True, text=True,
+                       cwd=ROOT, timeout=60)
+    assert p.returncode == 0, p.stderr
