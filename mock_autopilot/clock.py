@@ -1,0 +1,106 @@
+"""Simulated time of the mock autopilot: real time (with a speed factor) or lockstep with an offboard peer.
+
+Simulated time is an integer count of microseconds since boot (`t_us`); every MAVLink timestamp the mock sends
+(time_boot_ms = t_us // 1000, time_usec = t_us) is simulated time. Physics advances in whole steps of
+physics_dt_s (1 ms by default).
+
+`--speed FACTOR` (RealTimePacer): simulated time follows wall time times FACTOR. If the machine cannot keep up,
+the pacer drops the backlog instead of racing to catch up (simulated time then runs slower than asked).
+
+`--lockstep` (LockstepGate), the contract between the mock and an offboard peer:
+
+1. A STATE SAMPLE is three messages sent back to back with the same timestamp T (ms):
+   ATTITUDE_QUATERNION, then ODOMETRY, then LOCAL_POSITION_NED (time_boot_ms = T; ODOMETRY.time_usec = T * 1000).
+   Samples come at the rate the peer set for LOCAL_POSITION_NED with MAV_CMD_SET_MESSAGE_INTERVAL
+   (default: PX4's onboard rate, 30 Hz); the interval is rounded to whole physics steps, at least 1 ms.
+2. After sending a sample at T the mock does not advance simulated time until some peer answers with a
+   setpoint whose timestamp equals T: SET_ATTITUDE_TARGET or SET_POSITION_TARGET_LOCAL_NED with
+   time_boot_ms == T, or SET_ACTUATOR_CONTROL_TARGET with time_usec // 1000 == T. The answer is the LAST message
+   a peer sends for tick T: commands, mode switches or parameter writes meant to act at T must be sent before it
+   (they are then applied at exactly T; anything sent after the answer lands at an unspecified later time).
+   A rejected setpoint (NaN, out of range) still counts as an answer; it is just not applied.
+3. Answer every sample from the first one you see, also before arming and before OFFBOARD (as PX4's offboard
+   pre-stream). At start-up the mock holds simulated time at the first sample until the first answer arrives
+   (re-sending that sample every grace period and a HEARTBEAT every wall second so peers can find it), so a
+   run does not depend on how long the peer took to start.
+4. If no answer comes within the wall-clock grace (`--lockstep-grace`, default 0.3 s), the mock runs by itself
+   at `--lockstep-idle-speed` times real time (default 1.0), so failsafes (offboard loss, auto-disarm) still
+   happen in simulated time. An answer to any of the last few samples sent puts it back into lockstep from
+   the next sample on.
+5. With the same seed, scenario and peer behaviour, the simulated run (every message and timestamp) is the same
+   on every machine and every run, however loaded. All other streams (HEARTBEAT 1 Hz, ATTITUDE, ...) are
+   scheduled in simulated time too.
+"""
+from __future__ import annotations
+
+import collections
+import math
+
+
+class RealTimePacer:
+    """Maps wall-clock seconds to the simulated time the physics should have reached."""
+
+    def __init__(self, speed: float, max_lag_s: float = 0.25) -> None:
+        if not (math.isfinite(speed) and speed > 0.0):
+            raise ValueError(f"speed: {speed!r} must be a positive number")
+        self.speed = float(speed)
+        self.max_lag_s = max_lag_s
+        self._wall0 = 0.0
+        self._sim0_us = 0
+
+    def rebase(self, wall_s: float, sim_us: int) -> None:
+        self._wall0 = wall_s
+        self._sim0_us = sim_us
+
+    def target_us(self, wall_s: float, sim_us: int) -> int:
+        """Simulated time to step to now; rebases if simulated time lags more than max_lag_s of wall time."""
+        target = self._sim0_us + int((wall_s - self._wall0) * self.speed * 1e6)
+        if target - sim_us > self.max_lag_s * self.speed * 1e6:
+            self.rebase(wall_s, sim_us)
+            target = sim_us
+        return target
+
+    def wall_at(self, sim_us: int) -> float:
+        """Wall time at which simulated time sim_us is due."""
+        return self._wall0 + (sim_us - self._sim0_us) / (self.speed * 1e6)
+
+
+class LockstepGate:
+    """Book-keeping of the lockstep contract (see module docstring): which sample is pending, whether the mock
+    is free-running, and whether an answer releases it."""
+
+    def __init__(self, grace_s: float = 0.3, idle_speed: float = 1.0, recent: int = 16) -> None:
+        if not grace_s > 0.0:
+            raise ValueError(f"lockstep grace: {grace_s!r} must be > 0 s")
+        self.grace_s = grace_s
+        self.idle = RealTimePacer(idle_speed)
+        self.pending_ms: int | None = None      # sample awaiting an answer
+        self.free_running = False
+        self.ever_answered = False
+        self._recent: collections.deque[int] = collections.deque(maxlen=recent)
+        self.answers = 0
+        self.timeouts = 0
+
+    def sample_sent(self, t_ms: int) -> None:
+        self._recent.append(t_ms)
+        if not self.free_running:
+            self.pending_ms = t_ms
+
+    def answer(self, t_ms: int) -> bool:
+        """A setpoint with timestamp t_ms arrived; True if it releases the pending sample (or ends free-running)."""
+        if self.pending_ms is not None and t_ms == self.pending_ms:
+            self.pending_ms = None
+            self.answers += 1
+            self.ever_answered = True
+            return True
+        if self.free_running and t_ms in self._recent:
+            self.free_running = False
+            self.ever_answered = True
+            return True
+        return False
+
+    def timed_out(self) -> None:
+        """The grace expired without an answer: run free until a peer answers again."""
+        self.pending_ms = None
+        self.free_running = True
+        self.timeouts += 1
