@@ -256,7 +256,7 @@ class Commander:
         self._t = t_s
         if self.armed:
             return mav.MAV_RESULT_ACCEPTED, None
-        forced = int(force) in (FORCE_MAGIC_PX4, FORCE_ARM_MAGIC_AP)
+        forced = _magic(force) in (FORCE_MAGIC_PX4, FORCE_ARM_MAGIC_AP)
         reasons = [] if forced else list(self.prearm_reasons)
         if not forced and self.px4 and self.mode is Mode.OFFBOARD and not self.offboard_available(t_s):
             reasons.append("no offboard signal")
@@ -279,7 +279,7 @@ class Commander:
         self._t = t_s
         if not self.armed:
             return mav.MAV_RESULT_ACCEPTED, None
-        if self.in_air and int(force) != FORCE_MAGIC_PX4:
+        if self.in_air and _magic(force) != FORCE_MAGIC_PX4:
             self.say(SEV_CRITICAL, "Disarming denied: not landed")
             return self.p.refused_result, "not landed"
         self._do_disarm(reason)
@@ -608,6 +608,11 @@ class Commander:
     def _motors_off(self) -> None:
         self._plant_off = True
         self.plant.set_motors_off()
+
+
+def _magic(v: float) -> int:
+    """A command parameter as an integer code (NaN / inf -> 0)."""
+    return int(round(v)) if math.isfinite(v) and abs(v) < 2 ** 31 else 0
 
 
 def _yaw(q: Sequence[float]) -> float:

@@ -131,6 +131,7 @@ class Stats:
     setpoints_rejected: int = 0
     reject_reasons: dict = field(default_factory=dict)
     ignored_other_system: int = 0
+    commands: dict = field(default_factory=dict)     # (command id, MAV_RESULT) -> count
     peers: dict = field(default_factory=dict)        # (host, port) -> PeerStats
 
     def summary(self) -> str:
@@ -612,7 +613,12 @@ class MockAutopilot:
         self._command(m, m.command, (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z))
 
     def _command(self, m, command: int, p: tuple) -> None:
-        result, after = self._execute(command, p)
+        try:
+            result, after = self._execute(command, p)
+        except (ValueError, OverflowError, TypeError):      # malformed parameters (NaN where a number is due)
+            result, after = mav.MAV_RESULT_DENIED, None
+        key = (command, result)
+        self.stats.commands[key] = self.stats.commands.get(key, 0) + 1
         self._send(self._mav.command_ack_encode(command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()))
         if after is not None:
             after()
