@@ -38,23 +38,32 @@ def quat_to_rotation(q: np.ndarray) -> np.ndarray:
     ])
 
 
-def rotation_to_quat(r: np.ndarray) -> np.ndarray:
+def rotation_to_quat(r) -> np.ndarray:
     """Quaternion [w, x, y, z] (w >= 0) of a rotation matrix (Shepperd's method, robust near 180 deg)."""
-    m = np.asarray(r, dtype=float)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    return np.array(rotation_to_quat_tuple(r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2],
+                                           r[2][0], r[2][1], r[2][2]))
+
+
+def rotation_to_quat_tuple(m00: float, m01: float, m02: float, m10: float, m11: float, m12: float,
+                           m20: float, m21: float, m22: float) -> tuple[float, float, float, float]:
+    """Scalar form of `rotation_to_quat` for hot paths: unit (w, x, y, z) with w >= 0."""
+    tr = m00 + m11 + m22
     if tr > 0.0:
         s = 2.0 * math.sqrt(tr + 1.0)
-        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
+        w, x, y, z = 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
+    elif m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        w, x, y, z = (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
+    elif m11 > m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        w, x, y, z = (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
     else:
-        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-    return quat_normalize(np.array(q))
+        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+        w, x, y, z = (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if w < 0.0:
+        n = -n
+    return w / n, x / n, y / n, z / n
 
 
 def euler_to_quat(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
@@ -72,12 +81,16 @@ def euler_to_quat(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarr
 
 def quat_to_euler(q: np.ndarray) -> np.ndarray:
     """Z-Y-X Euler angles [roll, pitch, yaw] in radians of a quaternion [w, x, y, z] (FRD -> NED)."""
-    w, x, y, z = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+    return np.array(quat_to_euler_tuple(float(q[0]), float(q[1]), float(q[2]), float(q[3])))
+
+
+def quat_to_euler_tuple(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """Scalar form of `quat_to_euler` for hot paths."""
     roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     sp = 2.0 * (w * y - z * x)
-    pitch = math.asin(max(-1.0, min(1.0, sp)))
+    pitch = math.asin(-1.0 if sp < -1.0 else 1.0 if sp > 1.0 else sp)
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return np.array([roll, pitch, yaw])
+    return roll, pitch, yaw
 
 
 def euler_to_rotation(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:

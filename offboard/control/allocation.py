@@ -34,13 +34,19 @@ class Allocator:
 
     # --- translational ----------------------------------------------------------------------------------------
 
-    def thrust_and_attitude(self, force_ned_n: np.ndarray, yaw_rad: float
-                            ) -> tuple[float, np.ndarray, bool]:
-        """Thrust (N) and desired rotation R_sp (FRD -> NED) for the thrust force u_p; True if a limit acted."""
-        fn, fe, fd = float(force_ned_n[0]), float(force_ned_n[1]), float(force_ned_n[2])
+    def thrust_and_attitude(self, force_ned_n, yaw_rad: float) -> tuple[float, np.ndarray, bool]:
+        """Thrust (N) and desired rotation R_sp (3x3, FRD -> NED) for the thrust force u_p; True if limited."""
+        thrust_n, rows, limited = self.thrust_and_attitude_rows(force_ned_n[0], force_ned_n[1], force_ned_n[2],
+                                                                 yaw_rad)
+        return thrust_n, np.array(rows).reshape(3, 3), limited
+
+    def thrust_and_attitude_rows(self, fn: float, fe: float, fd: float, yaw_rad: float
+                                 ) -> tuple[float, tuple, bool]:
+        """Scalar form: (thrust_n, R_sp as 9 floats row-major, limited). PX4's thrust-to-attitude with the
+        vertical component first: thrust limits act on it, the tilt and the rest of the thrust cut horizontal."""
         f_up = -fd
         limited = False
-        if not (math.isfinite(fn) and math.isfinite(fe) and math.isfinite(f_up)):
+        if not math.isfinite(fn + fe + f_up):
             fn, fe, f_up, limited = 0.0, 0.0, self.mass_kg * GRAVITY_M_S2, True
         if f_up < self.thrust_min_n:
             f_up, limited = self.thrust_min_n, True
@@ -52,14 +58,14 @@ class Allocator:
             scale = f_h_max / f_h
             fn, fe, f_h, limited = fn * scale, fe * scale, f_h_max, True
         thrust_n = math.sqrt(f_up * f_up + f_h * f_h)
-        # body z (FRD, down through the vehicle) points against the thrust force
-        zb = np.array([-fn, -fe, f_up]) / thrust_n
-        yc = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
-        xb = np.array([yc[1] * zb[2] - yc[2] * zb[1], yc[2] * zb[0] - yc[0] * zb[2], yc[0] * zb[1] - yc[1] * zb[0]])
-        xb /= math.sqrt(float(xb @ xb))
-        yb = np.array([zb[1] * xb[2] - zb[2] * xb[1], zb[2] * xb[0] - zb[0] * xb[2], zb[0] * xb[1] - zb[1] * xb[0]])
-        r_sp = np.column_stack((xb, yb, zb))
-        return thrust_n, r_sp, limited
+        # body z (FRD, down through the vehicle) points against the thrust force; x from the yaw (PX4)
+        z0, z1, z2 = -fn / thrust_n, -fe / thrust_n, f_up / thrust_n
+        c0, c1 = -math.sin(yaw_rad), math.cos(yaw_rad)            # y_C = (-sin yaw, cos yaw, 0)
+        x0, x1, x2 = c1 * z2, -c0 * z2, c0 * z1 - c1 * z0         # x_b = y_C x z_b
+        n = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        x0, x1, x2 = x0 / n, x1 / n, x2 / n
+        y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0  # y_b = z_b x x_b
+        return thrust_n, (x0, y0, z0, x1, y1, z1, x2, y2, z2), limited
 
     def normalized_thrust(self, thrust_n: float) -> float:
         """PX4 normalized collective thrust in [0, 1] with hover_thrust at m g."""
@@ -70,47 +76,51 @@ class Allocator:
 
     # --- rotational -------------------------------------------------------------------------------------------
 
-    def rotor_thrusts(self, thrust_n: float, torque_frd_n_m: np.ndarray) -> np.ndarray:
+    def rotor_thrusts(self, thrust_n: float, torque_frd_n_m) -> np.ndarray:
         """Quad-X inverse mix: rotor thrusts (N) of motors 1..4 for a collective thrust and body torques."""
-        tx, ty, tz = float(torque_frd_n_m[0]), float(torque_frd_n_m[1]), float(torque_frd_n_m[2])
-        a, b, c = tx / (4.0 * self.ry), ty / (4.0 * self.rx), (tz / (4.0 * self.km) if self.km > 0 else 0.0)
+        return np.array(self._rotors(thrust_n, torque_frd_n_m[0], torque_frd_n_m[1], torque_frd_n_m[2]))
+
+    def _rotors(self, thrust_n: float, tx: float, ty: float, tz: float) -> tuple[float, float, float, float]:
+        a, b = tx / (4.0 * self.ry), ty / (4.0 * self.rx)
+        c = tz / (4.0 * self.km) if self.km > 0 else 0.0
         t = thrust_n / 4.0
         # motor 1 (+x,+y) CCW, 2 (-x,-y) CCW, 3 (+x,-y) CW, 4 (-x,+y) CW
-        return np.array([t - a + b + c, t + a - b + c, t + a + b - c, t - a - b - c])
+        return t - a + b + c, t + a - b + c, t + a + b - c, t - a - b - c
 
-    def thrust_and_torque(self, thrust_n: float, torque_frd_n_m: np.ndarray) -> tuple[float, np.ndarray, bool]:
-        """The thrust/torque pair the rotors can make: yaw reduced first, then roll/pitch scaled; thrust kept
-        where possible, else shifted. Returns (thrust_n, torque_frd_n_m, limited)."""
-        tau = np.array(torque_frd_n_m, dtype=float)
+    def thrust_and_torque(self, thrust_n: float, torque_frd_n_m) -> tuple[float, tuple, bool]:
+        """The thrust/torque pair the rotors can make: roll/pitch kept first (collective thrust shifted, or
+        roll/pitch scaled if even that cannot fit), yaw gets what is left. Returns (thrust_n, torque, limited)."""
+        tx, ty, tz = float(torque_frd_n_m[0]), float(torque_frd_n_m[1]), float(torque_frd_n_m[2])
         lo, hi = 0.0, self.rotor_max_n
-        rotors = self.rotor_thrusts(thrust_n, tau)
-        if rotors.min() >= lo and rotors.max() <= hi:
-            return thrust_n, tau, False
+        rotors = self._rotors(thrust_n, tx, ty, tz)
+        if min(rotors) >= lo and max(rotors) <= hi:
+            return thrust_n, (tx, ty, tz), False
         t = thrust_n / 4.0
-        # 1) roll/pitch only: scale them to fit around the mean rotor thrust
-        rp = self.rotor_thrusts(0.0, np.array([tau[0], tau[1], 0.0]))
+        # 1) roll/pitch only: fit them around the mean rotor thrust
+        span = max(abs(v) for v in self._rotors(0.0, tx, ty, 0.0))
         room = min(t - lo, hi - t)
-        span = float(np.abs(rp).max())
         if span > room:
             if span > 0.5 * (hi - lo):  # cannot fit even at mid thrust: scale roll/pitch and centre the thrust
-                tau[:2] *= 0.5 * (hi - lo) / span
+                k = 0.5 * (hi - lo) / span
+                tx, ty = tx * k, ty * k
                 t = 0.5 * (hi + lo)
             else:  # shift the collective thrust so roll/pitch fit
                 t = min(max(t, lo + span), hi - span)
-            rp = self.rotor_thrusts(0.0, np.array([tau[0], tau[1], 0.0]))
         # 2) yaw gets what is left
-        yaw_unit = np.array([1.0, 1.0, -1.0, -1.0]) / (4.0 * self.km) if self.km > 0 else np.zeros(4)
-        base = t + rp
-        if self.km > 0 and tau[2] != 0.0:
-            per = yaw_unit * tau[2]
+        if self.km > 0 and tz != 0.0:
+            base = self._rotors(4.0 * t, tx, ty, 0.0)
+            per = tz / (4.0 * self.km)
             k = 1.0
-            for bi, pi in zip(base, per):
+            for bi, sign in zip(base, (1.0, 1.0, -1.0, -1.0)):
+                pi = sign * per
                 if pi > 0:
                     k = min(k, (hi - bi) / pi)
                 elif pi < 0:
                     k = min(k, (lo - bi) / pi)
-            tau[2] *= max(k, 0.0)
-        return 4.0 * t, tau, True
+            tz *= max(k, 0.0)
+        elif self.km <= 0:
+            tz = 0.0
+        return 4.0 * t, (tx, ty, tz), True
 
     @staticmethod
     def attitude_quaternion(r_sp: np.ndarray) -> np.ndarray:

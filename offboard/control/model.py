@@ -3,20 +3,27 @@
 q = [x, y, z, roll, pitch, yaw] with the position in NED (m) and Z-Y-X Euler angles (rad).
 - translational block: M = m I, C = 0, G = [0, 0, -m g] (gravity is +z in NED), u_p = R(eta) [0, 0, -T];
 - rotational block from the Euler kinematics omega_frd = W(eta) eta':  M = W^T J W,
-  C eta' = W^T (J W' eta' + (W eta') x J W eta'), u_eta = W^T tau_frd.
+  C eta' = W^T (J W' eta' + omega x J omega), u_eta = W^T tau_frd.
+
+The per-tick quantities are computed once, in scalar math (the vectors are 3 long: Python floats beat numpy calls
+by an order of magnitude there), as a `ModelTerms`; law and observer both read it. The matrix forms (`mass_matrix`,
+`coriolis_matrix`) exist for tests and analysis.
 """
 from __future__ import annotations
 
 import math
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
 from ..frames import GRAVITY_M_S2
 
+Vec3 = tuple[float, float, float]
+
 
 def euler_rate_matrix_and_derivative(roll: float, pitch: float, droll: float, dpitch: float
                                      ) -> tuple[np.ndarray, np.ndarray]:
-    """W(eta) (omega_frd = W eta') and its time derivative W'."""
+    """W(eta) (omega_frd = W eta') and its time derivative W' (numpy, for analysis and tests)."""
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     w = np.array([[1.0, 0.0, -sp], [0.0, cr, sr * cp], [0.0, -sr, cr * cp]])
@@ -28,13 +35,81 @@ def euler_rate_matrix_and_derivative(roll: float, pitch: float, droll: float, dp
     return w, wd
 
 
+class ModelTerms(NamedTuple):
+    """Everything one tick needs of the model at (q, q'), as floats.
+
+    cr, sr, cp, sp: cos/sin of roll and pitch; omega: body rates W eta' (rad/s, FRD); j_omega: J omega;
+    gyro: omega x J omega; wd_etad: W' eta'; momentum: p = M q' (6); explained_rate: h with p' = u + d + h (6),
+    h = M' q' - C q' - G."""
+    cr: float
+    sr: float
+    cp: float
+    sp: float
+    omega: Vec3
+    j_omega: Vec3
+    gyro: Vec3
+    wd_etad: Vec3
+    momentum: tuple
+    explained_rate: tuple
+
+
 class UnifiedModel:
     """The generalized 6-DOF model with nominal mass (kg) and principal inertia (kg m^2, FRD)."""
 
-    def __init__(self, mass_kg: float, inertia_kg_m2) -> None:
+    def __init__(self, mass_kg: float, inertia_kg_m2: Sequence[float]) -> None:
         self.mass_kg = float(mass_kg)
-        self.inertia = np.diag(np.asarray(inertia_kg_m2, dtype=float))
-        self.gravity_vector = np.array([0.0, 0.0, -self.mass_kg * GRAVITY_M_S2, 0.0, 0.0, 0.0])
+        self.j = tuple(float(v) for v in inertia_kg_m2)
+        self.inertia = np.diag(self.j)
+        self.weight_n = self.mass_kg * GRAVITY_M_S2
+        self.gravity_vector = np.array([0.0, 0.0, -self.weight_n, 0.0, 0.0, 0.0])
+
+    # --- the hot path ----------------------------------------------------------------------------------------
+
+    def terms(self, q: Sequence[float], q_dot: Sequence[float]) -> ModelTerms:
+        jx, jy, jz = self.j
+        cr, sr = math.cos(q[3]), math.sin(q[3])
+        cp, sp = math.cos(q[4]), math.sin(q[4])
+        dr, dp, dy = q_dot[3], q_dot[4], q_dot[5]
+        o0, o1, o2 = dr - sp * dy, cr * dp + sr * cp * dy, -sr * dp + cr * cp * dy
+        h0, h1, h2 = jx * o0, jy * o1, jz * o2
+        g0, g1, g2 = o1 * h2 - o2 * h1, o2 * h0 - o0 * h2, o0 * h1 - o1 * h0
+        # rows of W': (0, 0, a02), (0, a11, a12), (0, a21, a22)
+        a02 = -cp * dp
+        a11, a12 = -sr * dr, cr * cp * dr - sr * sp * dp
+        a21, a22 = -cr * dr, -sr * cp * dr - cr * sp * dp
+        wd_etad = (a02 * dy, a11 * dp + a12 * dy, a21 * dp + a22 * dy)
+        m = self.mass_kg
+        p_eta = self.wt_mul(cr, sr, cp, sp, h0, h1, h2)
+        wtg = self.wt_mul(cr, sr, cp, sp, g0, g1, g2)
+        # h_eta = M' eta' - C eta' = W'^T J omega - W^T (omega x J omega)
+        h_eta = (-wtg[0], a11 * h1 + a21 * h2 - wtg[1], a02 * h0 + a12 * h1 + a22 * h2 - wtg[2])
+        return ModelTerms(cr, sr, cp, sp, (o0, o1, o2), (h0, h1, h2), (g0, g1, g2), wd_etad,
+                          (m * q_dot[0], m * q_dot[1], m * q_dot[2]) + p_eta,
+                          (0.0, 0.0, self.weight_n) + h_eta)
+
+    @staticmethod
+    def wt_mul(cr: float, sr: float, cp: float, sp: float, x: float, y: float, z: float) -> Vec3:
+        """W(eta)^T v: body torque -> generalized (Euler) torque."""
+        return x, cr * y - sr * z, -sp * x + sr * cp * y + cr * cp * z
+
+    @staticmethod
+    def wt_solve(cr: float, sr: float, cp: float, sp: float, x: float, y: float, z: float) -> Vec3:
+        """W(eta)^-T v: generalized (Euler) torque -> body torque (singular at pitch = +-90 deg)."""
+        tp = sp / cp
+        return (x,
+                sr * tp * x + cr * y + sr / cp * z,
+                cr * tp * x - sr * y + cr / cp * z)
+
+    def rotational_effort(self, t: ModelTerms, acc: Vec3) -> Vec3:
+        """J (W eta_acc + W' eta') + omega x J omega: the body torque that gives Euler accelerations `acc`."""
+        cr, sr, cp, sp = t.cr, t.sr, t.cp, t.sp
+        w0 = acc[0] - sp * acc[2] + t.wd_etad[0]
+        w1 = cr * acc[1] + sr * cp * acc[2] + t.wd_etad[1]
+        w2 = -sr * acc[1] + cr * cp * acc[2] + t.wd_etad[2]
+        jx, jy, jz = self.j
+        return jx * w0 + t.gyro[0], jy * w1 + t.gyro[1], jz * w2 + t.gyro[2]
+
+    # --- analysis forms (numpy) ------------------------------------------------------------------------------
 
     def rotational_terms(self, eta: np.ndarray, eta_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                                               np.ndarray]:
@@ -42,14 +117,10 @@ class UnifiedModel:
         w, wd = euler_rate_matrix_and_derivative(eta[0], eta[1], eta_dot[0], eta_dot[1])
         j = self.inertia
         jw = j @ w
-        m_eta = w.T @ jw
         omega = w @ eta_dot
         h = jw @ eta_dot
-        gyro = np.array([omega[1] * h[2] - omega[2] * h[1], omega[2] * h[0] - omega[0] * h[2],
-                         omega[0] * h[1] - omega[1] * h[0]])
-        c_qd = w.T @ (j @ (wd @ eta_dot) + gyro)
-        m_dot_qd = (wd.T @ jw + w.T @ (j @ wd)) @ eta_dot
-        return m_eta, c_qd, m_dot_qd, w
+        gyro = np.cross(omega, h)
+        return (w.T @ jw, w.T @ (j @ (wd @ eta_dot) + gyro), (wd.T @ jw + w.T @ (j @ wd)) @ eta_dot, w)
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         m = np.zeros((6, 6))
@@ -72,8 +143,7 @@ class UnifiedModel:
 
     def momentum(self, q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
         """Generalized momentum p = M(q) q'."""
-        m_eta, _, _, _ = self.rotational_terms(q[3:], q_dot[3:])
-        return np.concatenate((self.mass_kg * q_dot[:3], m_eta @ q_dot[3:]))
+        return np.array(self.terms(q, q_dot).momentum)
 
     def generalized_input(self, thrust_n: float, rotation_frd_to_ned: np.ndarray, torque_frd_n_m: np.ndarray,
                           roll: float, pitch: float) -> np.ndarray:
@@ -81,9 +151,12 @@ class UnifiedModel:
         w, _ = euler_rate_matrix_and_derivative(roll, pitch, 0.0, 0.0)
         return np.concatenate((-thrust_n * rotation_frd_to_ned[:, 2], w.T @ np.asarray(torque_frd_n_m)))
 
-    def lumped_disturbance(self, q: np.ndarray, q_dot: np.ndarray, q_ddot: np.ndarray, u: np.ndarray
-                           ) -> np.ndarray:
+    def lumped_disturbance(self, q: Sequence[float], q_dot: Sequence[float], q_ddot: Sequence[float],
+                           u: Sequence[float]) -> np.ndarray:
         """d = M q'' + C q' + G - u: everything the nominal model does not explain."""
-        m_eta, c_qd, _, _ = self.rotational_terms(q[3:], q_dot[3:])
-        lhs = np.concatenate((self.mass_kg * q_ddot[:3], m_eta @ q_ddot[3:] + c_qd))
-        return lhs + self.gravity_vector - u
+        t = self.terms(q, q_dot)
+        tau = self.rotational_effort(t, (q_ddot[3], q_ddot[4], q_ddot[5]))
+        rot = self.wt_mul(t.cr, t.sr, t.cp, t.sp, *tau)
+        m = self.mass_kg
+        return np.array((m * q_ddot[0] - u[0], m * q_ddot[1] - u[1], m * q_ddot[2] - self.weight_n - u[2],
+                         rot[0] - u[3], rot[1] - u[4], rot[2] - u[5]))

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .model import UnifiedModel
+from .model import ModelTerms, UnifiedModel
 
 
 class DisturbanceObserver:
@@ -28,67 +28,77 @@ class DisturbanceObserver:
         if form not in ("auxiliary", "acceleration"):
             raise ValueError(f"unknown observer form {form!r}")
         self.model = model
-        self.gain_per_s = np.asarray(gain_per_s, dtype=float)
-        self.d_max = np.asarray(d_max, dtype=float)
+        self.gain_per_s = tuple(float(g) for g in gain_per_s)
+        self.d_max = tuple(float(v) for v in d_max)
         self.form = form
-        self.mask = np.zeros(6, dtype=bool)
-        self.mask[list(channels)] = True
+        self.channels = tuple(sorted(set(channels)))
         self.rejected_samples = 0
+        self._decay_dt = -1.0
+        self._decay: tuple = ()
         self.reset()
 
-    def reset(self, d_hat0: np.ndarray | None = None) -> None:
+    @property
+    def d_hat(self) -> np.ndarray:
+        """Current estimate (6; N for x, y, z and N m for roll, pitch, yaw, generalized)."""
+        return np.array(self._d)
+
+    def reset(self, d_hat0=None) -> None:
         """Forget the history (e.g. when control is handed back to the autopilot)."""
-        self.d_hat = np.zeros(6) if d_hat0 is None else np.clip(np.asarray(d_hat0, float), -self.d_max, self.d_max)
-        self.d_hat[~self.mask] = 0.0
-        self._prev: tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._u_prev: np.ndarray | None = None
+        self._d = [0.0] * 6
+        if d_hat0 is not None:
+            for i in self.channels:
+                self._d[i] = min(max(float(d_hat0[i]), -self.d_max[i]), self.d_max[i])
+        self._prev: tuple | None = None      # (t_s, q_dot, momentum, explained_rate)
+        self._u_prev: tuple | None = None
 
-    def _explained_rate(self, q: np.ndarray, q_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(p, h) with p = M q' and h = -C q' - G + M' q' (so p' = u + d + h)."""
-        m_eta, c_qd, m_dot_qd, _ = self.model.rotational_terms(q[3:], q_dot[3:])
-        p = np.concatenate((self.model.mass_kg * q_dot[:3], m_eta @ q_dot[3:]))
-        h = np.concatenate((np.zeros(3), m_dot_qd - c_qd)) - self.model.gravity_vector
-        return p, h
-
-    def update(self, t_s: float, q: np.ndarray, q_dot: np.ndarray, acceleration_ned_m_s2: np.ndarray | None = None
-               ) -> np.ndarray:
-        """Advance to the sample at t_s (s) and return d^ (6; N and N m, generalized).
+    def update(self, t_s: float, q, q_dot, acceleration_ned_m_s2=None, terms: ModelTerms | None = None
+               ) -> tuple:
+        """Advance to the sample at t_s (s) and return d^ (6 floats; N and N m, generalized).
 
         `acceleration_ned_m_s2` (measured) is used by the acceleration form only; without it, and for the angles
-        always, q'' is the finite difference of q'."""
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(q_dot))):
+        always, q'' is the finite difference of q'. `terms` are the model terms at (q, q') if already computed."""
+        if not math.isfinite(sum(q) + sum(q_dot)):
             self.rejected_samples += 1
-            return self.d_hat
-        p, h = self._explained_rate(q, q_dot)
+            return tuple(self._d)
+        if terms is None:
+            terms = self.model.terms(q, q_dot)
+        p, h = terms.momentum, terms.explained_rate
         prev, u_prev = self._prev, self._u_prev
-        self._prev = (t_s, q.copy(), q_dot.copy(), p, h)
+        self._prev = (t_s, q_dot if isinstance(q_dot, tuple) else tuple(q_dot), p, h)
         if prev is None or u_prev is None:
-            return self.d_hat
+            return tuple(self._d)
         dt_s = t_s - prev[0]
         if not dt_s > 0.0:
             self.rejected_samples += 1
-            return self.d_hat
+            return tuple(self._d)
+        if dt_s != self._decay_dt:
+            self._decay_dt = dt_s
+            self._decay = tuple(math.exp(-g * dt_s) for g in self.gain_per_s)
         if self.form == "auxiliary":
-            measured = (p - prev[3]) / dt_s - u_prev - 0.5 * (h + prev[4])
+            pp, hp = prev[2], prev[3]
+            inv_dt = 1.0 / dt_s
+            measured = [(p[i] - pp[i]) * inv_dt - u_prev[i] - 0.5 * (h[i] + hp[i]) for i in self.channels]
         else:
-            q_ddot = (q_dot - prev[2]) / dt_s
+            qdp = prev[1]
+            q_ddot = [(q_dot[i] - qdp[i]) / dt_s for i in range(6)]
             if acceleration_ned_m_s2 is not None:
-                q_ddot[:3] = acceleration_ned_m_s2
-            measured = self.model.lumped_disturbance(q, q_dot, q_ddot, u_prev)
-        if not np.all(np.isfinite(measured[self.mask])):
+                q_ddot[:3] = [float(a) for a in acceleration_ned_m_s2]
+            lumped = self.model.lumped_disturbance(q, q_dot, q_ddot, u_prev).tolist()
+            measured = [lumped[i] for i in self.channels]
+        if not math.isfinite(sum(measured)):
             self.rejected_samples += 1
-            return self.d_hat
-        a = np.exp(-self.gain_per_s * dt_s)
-        d = a * self.d_hat + (1.0 - a) * measured
-        d[~self.mask] = 0.0
-        self.d_hat = np.clip(d, -self.d_max, self.d_max)
-        return self.d_hat
+            return tuple(self._d)
+        d, a, lim = self._d, self._decay, self.d_max
+        for i, mi in zip(self.channels, measured):
+            v = a[i] * d[i] + (1.0 - a[i]) * mi
+            d[i] = -lim[i] if v < -lim[i] else lim[i] if v > lim[i] else v
+        return tuple(d)
 
-    def record_input(self, u_applied: np.ndarray) -> None:
+    def record_input(self, u_applied) -> None:
         """The generalized input actually applied from the last sample until the next one."""
-        u = np.asarray(u_applied, dtype=float)
-        if np.all(np.isfinite(u)):
-            self._u_prev = u.copy()
+        u = tuple(u_applied) if isinstance(u_applied, tuple) else tuple(float(v) for v in u_applied)
+        if math.isfinite(sum(u)):
+            self._u_prev = u
         else:
             self.rejected_samples += 1
 

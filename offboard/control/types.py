@@ -1,7 +1,7 @@
 """Plain data passed between the pure parts: vehicle state, reference, controller output. NED world, FRD body."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
@@ -29,22 +29,34 @@ class Reference:
     yaw_acceleration_rad_s2: float = 0.0
 
 
-@dataclass
 class ControlOutput:
     """What one controller tick decided.
 
     `u` is the generalized input the law asked for, `u_applied` what the allocation could deliver (the observer
-    is fed that one); both in the order x, y, z (N, NED) and roll, pitch, yaw (N m, Euler-generalized)."""
-    t_s: float
-    output: str                                 # 'torque' | 'attitude'
-    u: np.ndarray
-    u_applied: np.ndarray
-    d_hat: np.ndarray
-    s: np.ndarray
-    error: np.ndarray                           # q - q_d (6), angles wrapped
-    q_d: np.ndarray                             # generalized reference actually tracked (6)
-    thrust_n: float
-    thrust_normalized: float                    # PX4 convention: hover_thrust at m g
-    attitude_sp: np.ndarray                     # quaternion [w, x, y, z] FRD -> NED
-    torque_frd_n_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    saturated: bool = False
+    is fed that one); both in the order x, y, z (N, NED) and roll, pitch, yaw (N m, Euler-generalized).
+    `d_hat` is the disturbance estimate in the same units, `s` the sliding variable, `error` = q - q_d (angles
+    wrapped), `q_d` the generalized reference actually tracked, `attitude_sp` a quaternion [w, x, y, z]
+    (FRD -> NED), `thrust_normalized` PX4's collective thrust (hover_thrust at m g).
+
+    The tick works in floats; vectors are kept as tuples and become numpy arrays only when read (that is a
+    large share of a 6-channel tick otherwise)."""
+
+    __slots__ = ("t_s", "output", "thrust_n", "thrust_normalized", "saturated", "_u", "_u_applied", "_d_hat",
+                 "_s", "_error", "_q_d", "_attitude_sp", "_torque")
+
+    def __init__(self, t_s: float, output: str, u, u_applied, d_hat, s, error, q_d, thrust_n: float,
+                 thrust_normalized: float, attitude_sp, torque_frd_n_m=(0.0, 0.0, 0.0), saturated: bool = False
+                 ) -> None:
+        self.t_s, self.output = t_s, output
+        self.thrust_n, self.thrust_normalized, self.saturated = thrust_n, thrust_normalized, saturated
+        self._u, self._u_applied, self._d_hat, self._s = u, u_applied, d_hat, s
+        self._error, self._q_d, self._attitude_sp, self._torque = error, q_d, attitude_sp, torque_frd_n_m
+
+    u = property(lambda self: np.array(self._u, dtype=float))
+    u_applied = property(lambda self: np.array(self._u_applied, dtype=float))
+    d_hat = property(lambda self: np.array(self._d_hat, dtype=float))
+    s = property(lambda self: np.array(self._s, dtype=float))
+    error = property(lambda self: np.array(self._error, dtype=float))
+    q_d = property(lambda self: np.array(self._q_d, dtype=float))
+    attitude_sp = property(lambda self: np.array(self._attitude_sp, dtype=float))
+    torque_frd_n_m = property(lambda self: np.array(self._torque, dtype=float))
