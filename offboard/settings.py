@@ -285,9 +285,123 @@ def load_scenario(path: str | Path) -> Scenario:
     return Scenario(path=Path(path), file=sc, vehicle=vehicle, controller=controller)
 
 
+# --- mission (offboard fly) ---------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, kw_only=True)
+class SafetySettings:
+    """Limits the flight program enforces; a breach stops our setpoints and hands the vehicle to the autopilot."""
+    geofence_radius_m: float = spec("m", "largest horizontal distance from the take-off point", 30.0,
+                                    min=1.0, max=10000.0)
+    geofence_max_altitude_m: float = spec("m", "largest height above the take-off point", 20.0, min=0.5,
+                                          max=10000.0)
+    min_altitude_m: float = spec("m", "least height above the take-off point while tracking", 0.3,
+                                 min=0.0, max=1000.0)
+    tilt_limit_deg: float = spec("deg", "largest measured tilt before the flight is handed to the autopilot",
+                                 50.0, min=5.0, max=89.0)
+    telemetry_timeout_s: float = spec("s", "state samples older than this (wall clock) stop our setpoints", 0.5,
+                                      min=0.02, max=10.0)
+    heartbeat_timeout_s: float = spec("s", "no autopilot HEARTBEAT for this long stops our setpoints", 3.0,
+                                      min=0.5, max=60.0)
+    breach_action: Literal["land", "hold"] = spec(
+        "", "what to ask the autopilot for after a geofence, tilt or altitude breach", "land")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TakeoffSettings:
+    """Take-off to the trajectory's start, flown by our own controller (min-jerk legs: up, then across)."""
+    climb_speed_m_s: float = spec("m/s", "mean climb speed of the vertical leg", 0.8, min=0.05, max=5.0)
+    transit_speed_m_s: float = spec("m/s", "mean speed of the leg to the trajectory's start", 0.8, min=0.05,
+                                    max=10.0)
+    settle_s: float = spec("s", "hover at the trajectory's start before tracking begins", 2.0, min=0.0,
+                           max=60.0)
+    liftoff_height_m: float = spec("m", "height above the take-off point that counts as airborne (the observer "
+                                   "is held at zero below it, so it does not learn the ground reaction)", 0.15,
+                                   min=0.01, max=2.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class LandingSettings:
+    """After tracking: our own descent to the ground and disarm, or the autopilot's Land mode."""
+    mode: Literal["descend", "autopilot"] = spec(
+        "", "descend: our controller descends and we disarm on the ground; autopilot: hand over to Land", "descend")
+    descent_speed_m_s: float = spec("m/s", "mean descent speed", 0.5, min=0.05, max=3.0)
+    timeout_s: float = spec("s", "wall-clock limit for landing and disarm", 60.0, min=1.0, max=600.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class TimeoutSettings:
+    """Wall-clock limits of each step; each expiry ends the flight with a message naming the step."""
+    heartbeat_s: float = spec("s", "wait for the autopilot's first HEARTBEAT", 15.0, min=0.5, max=600.0)
+    telemetry_s: float = spec("s", "wait for the first state sample after requesting the streams", 5.0,
+                              min=0.5, max=600.0)
+    command_s: float = spec("s", "wait for each COMMAND_ACK", 3.0, min=0.1, max=60.0)
+    mode_s: float = spec("s", "wait for the HEARTBEAT to confirm a mode switch or arming", 3.0, min=0.1,
+                         max=60.0)
+    prestream_s: float = spec("s", "setpoints streamed before asking for OFFBOARD / GUIDED (>= 1 s)", 1.0,
+                              min=1.0, max=30.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ArduPilotSettings:
+    """ArduPilot Copter specifics."""
+    guided_mode: Literal["GUIDED", "GUIDED_NOGPS"] = spec("", "mode that takes SET_ATTITUDE_TARGET", "GUIDED")
+    set_guid_options: bool = spec("", "set GUID_OPTIONS bit 3 (thrust-as-thrust) if it is not set; false: refuse "
+                                  "to fly instead", True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class MissionSettings:
+    """A flight: `offboard fly MISSION.yaml`. File references are relative to this file. Positions NED relative
+    to the take-off point (the trajectory's altitude_m is height above it)."""
+    vehicle: str = spec("", "vehicle file (configs/vehicles/*.yaml): the controller's nominal model")
+    controller: str = spec("", "controller file (configs/controllers/*.yaml)")
+    law: Literal["smc", "smc_do"] = spec("", "smc: sliding mode; smc_do: sliding mode + disturbance observer",
+                                         "smc_do")
+    trajectory: TrajectorySettings = section(TrajectorySettings, "reference trajectory", default=False)
+    duration_s: float = spec("s", "length of the tracked trajectory", 30.0, min=0.0, max=3600.0,
+                             min_exclusive=True)
+    output: Literal["attitude", "rates", "torque"] = spec(
+        "", "attitude: quaternion + thrust (PX4/ArduPilot); rates: body rates + thrust; torque: the unified law's "
+        "torques (mock only)", "attitude")
+    loop_rate_hz: float = spec("Hz", "control rate = requested state-sample rate", 100.0, min=5.0, max=1000.0)
+    connect: str = spec("", "connection URL: udpin://HOST:PORT, udpout://HOST:PORT, serial:///dev/DEV:BAUD",
+                        "udpin://0.0.0.0:14540")
+    autopilot: Literal["auto", "px4", "ardupilot"] = spec("", "expected autopilot (auto: from its HEARTBEAT)",
+                                                          "auto")
+    log_path: str = spec("", "flight log (CSV, one row per tick); relative to the working directory",
+                         "logs/flight.csv")
+    hover_thrust: Optional[float] = spec("-", "normalized hover thrust (MPC_THR_HOVER / MOT_THST_HOVER); "
+                                         "default: the vehicle file's physical value", None, min=0.05, max=0.9)
+    rates_gain_per_s: Vec3 = spec("1/s", "attitude error -> body rate gain of the 'rates' output",
+                                  [6.5, 6.5, 2.8], min=0.1, max=50.0, shape=3)
+    safety: SafetySettings = section(SafetySettings, "safety limits")
+    takeoff: TakeoffSettings = section(TakeoffSettings, "take-off")
+    landing: LandingSettings = section(LandingSettings, "landing")
+    timeouts: TimeoutSettings = section(TimeoutSettings, "timeouts")
+    ardupilot: ArduPilotSettings = section(ArduPilotSettings, "ArduPilot specifics")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Mission:
+    """A mission file with its vehicle and controller files loaded."""
+    path: Path
+    file: MissionSettings
+    vehicle: VehicleSettings
+    controller: ControllerSettings
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Load a mission and the files it names; any error names the file and key at fault."""
+    ms = load_file(MissionSettings, path)
+    vehicle = load_vehicle(resolve_path(path, ms.vehicle))
+    controller = load_controller(resolve_path(path, ms.controller))
+    return Mission(path=Path(path), file=ms, vehicle=vehicle, controller=controller)
+
+
 __all__ = [
     "ConfigError", "VehicleSettings", "InnerLoopSettings", "PositionLoopSettings", "ControllerSettings", "ObserverSettings",
     "AllocationSettings", "TrajectorySettings", "DisturbanceSettings", "SinusoidSettings", "GustSettings",
     "DrydenSettings", "MismatchSettings", "ScenarioFile", "Scenario", "load_vehicle", "load_controller",
-    "load_scenario", "load_settings", "load_yaml", "Optional",
+    "load_scenario", "load_settings", "load_yaml", "Optional", "MissionSettings", "SafetySettings",
+    "TakeoffSettings", "LandingSettings", "TimeoutSettings", "ArduPilotSettings", "Mission", "load_mission",
 ]

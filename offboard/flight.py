@@ -1,0 +1,843 @@
+"""The flight: connect, pre-stream, OFFBOARD / GUIDED, arm, take off, track, land, disarm; failsafes.
+
+Split in two:
+- pure parts (no sockets, no clocks): `StateAssembler` (telemetry messages -> VehicleState in autopilot time),
+  `FlightPlan` (the reference of each phase), `check_limits` (geofence, tilt, minimum altitude) and
+  `FlightCore` (one tick: phase bookkeeping, reference, controller, what to send);
+- the asyncio shell `FlightRunner`: the MAVLink link, commands with timeouts and ACK/STATUSTEXT reporting, the
+  watchdog, signals, the log.
+
+The control tick runs inside the datagram callback of the LOCAL_POSITION_NED message that completes a state
+sample: controller -> setpoint -> sendto with no task switch in between (state received -> setpoint sent is the
+loop's latency). Commands queued by the mission coroutine are sent just before the tick's setpoint, so against a
+lockstep mock they act at the sample they follow (see mock_autopilot/clock.py).
+
+Safety rules: a pilot (or the autopilot) switching the mode away from OFFBOARD/GUIDED, telemetry older than
+`safety.telemetry_timeout_s` or a lost HEARTBEAT stop our setpoints at once and leave the vehicle to the
+autopilot (its own offboard-loss failsafe then acts; we never switch back). A geofence, tilt or minimum-altitude
+breach stops our setpoints and asks the autopilot for `safety.breach_action` (Land or Hold). SIGINT / SIGTERM in
+flight asks the autopilot to Land and waits (logging) until it has disarmed. The controller (and its observer)
+is reset whenever control is handed back, and the observer is held at zero below the lift-off height so it
+never learns the ground reaction.
+"""
+from __future__ import annotations
+
+import asyncio
+import math
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from .control.law import SlidingModeController
+from .control.types import ControlOutput, Reference, VehicleState
+from .flightlog import COLUMNS, FlightLog
+from .frames import euler_rate_matrix, euler_to_quat, quat_to_euler
+from .link.autopilots import Autopilot, ArduPilot, AP_GUIDED, AP_GUIDED_NOGPS, GUID_OPTIONS_THRUST_BIT, \
+    attitude_to_rates, detect, result_name
+from .link.transport import MavlinkLink, parse_url
+from .report import Series
+from .settings import Mission
+from .trajectory import Waypoints, min_jerk
+
+# phases; the ones in which we stream setpoints:
+PRESTREAM, TAKEOFF, TRACK, LAND, TOUCHDOWN = "prestream", "takeoff", "track", "land", "touchdown"
+CONNECT, DONE, HANDOVER = "connect", "done", "handover"
+STREAMING = (PRESTREAM, TAKEOFF, TRACK, LAND, TOUCHDOWN)
+FLYING = (TAKEOFF, TRACK, LAND)
+
+EXIT_OK, EXIT_FAILED, EXIT_HANDOVER, EXIT_SIGINT, EXIT_SIGTERM = 0, 1, 3, 130, 143
+ATTITUDE_MATCH_S = 0.05           # attitude sample used with a position sample at most this far apart
+LANDED_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
+
+
+class FlightError(RuntimeError):
+    """A step of the flight failed; the message is one line for the user."""
+
+    def __init__(self, message: str, code: int = EXIT_FAILED) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+# --- pure parts ---------------------------------------------------------------------------------------------------
+
+class StateAssembler:
+    """ATTITUDE_QUATERNION + LOCAL_POSITION_NED -> VehicleState, with the autopilot's own time_boot_ms."""
+
+    def __init__(self) -> None:
+        self._q: Optional[np.ndarray] = None
+        self._rates: Optional[np.ndarray] = None
+        self._t_att_ms = -1
+
+    def attitude(self, time_boot_ms: int, q: tuple, rates_frd: tuple) -> None:
+        qa = np.array(q, dtype=float)
+        if not np.all(np.isfinite(qa)) or not 0.5 < float(qa @ qa) < 1.5:
+            return
+        self._q = qa / math.sqrt(float(qa @ qa))
+        self._rates = np.array(rates_frd, dtype=float)
+        self._t_att_ms = int(time_boot_ms)
+
+    def position(self, time_boot_ms: int, pos_ned: tuple, vel_ned: tuple) -> Optional[VehicleState]:
+        """A complete state sample, or None if there is no attitude close enough in time (or NaNs)."""
+        if self._q is None or abs(int(time_boot_ms) - self._t_att_ms) > ATTITUDE_MATCH_S * 1000:
+            return None
+        p = np.array(pos_ned, dtype=float)
+        v = np.array(vel_ned, dtype=float)
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v)) and np.all(np.isfinite(self._rates))):
+            return None
+        return VehicleState(time_boot_ms * 1e-3, p, v, self._q, self._rates)
+
+
+def tilt_rad(q: np.ndarray) -> float:
+    """Angle between body z and world z (rad)."""
+    w, x, y, z = q
+    c = 1.0 - 2.0 * (x * x + y * y)
+    return math.acos(max(-1.0, min(1.0, c)))
+
+
+def check_limits(state: VehicleState, home_ned: np.ndarray, safety, phase: str) -> Optional[str]:
+    """The first safety limit the state breaks (a one-line reason), or None."""
+    d = state.position_ned_m - home_ned
+    horiz = math.hypot(d[0], d[1])
+    height = -d[2]
+    if horiz > safety.geofence_radius_m:
+        return f"geofence: {horiz:.1f} m from the take-off point (limit {safety.geofence_radius_m:g} m)"
+    if height > safety.geofence_max_altitude_m:
+        return f"geofence: {height:.1f} m above the take-off point (limit {safety.geofence_max_altitude_m:g} m)"
+    tilt = math.degrees(tilt_rad(state.quaternion))
+    if tilt > safety.tilt_limit_deg:
+        return f"tilt {tilt:.0f} deg exceeds the limit of {safety.tilt_limit_deg:g} deg"
+    if phase == TRACK and height < safety.min_altitude_m:
+        return f"altitude {height:.2f} m is below the minimum of {safety.min_altitude_m:g} m"
+    return None
+
+
+class FlightPlan:
+    """The reference of each phase, NED relative to the take-off point `home_ned` (set at arming).
+
+    Take-off: min-jerk legs straight up to the start altitude, then across to the trajectory's start, then a hover
+    of settle_s. Track: the trajectory. Land: min-jerk descent from where tracking ended to 0.3 m below the
+    take-off point (pressing into the ground, so thrust falls to its minimum at touchdown)."""
+
+    GROUND_PRESS_M = 0.3
+
+    def __init__(self, trajectory, duration_s: float, takeoff, landing) -> None:
+        self.trajectory = trajectory
+        self.duration_s = duration_s
+        self.takeoff_settings, self.landing_settings = takeoff, landing
+        self.home = np.zeros(3)
+        self._takeoff: Optional[Waypoints] = None
+        self._landing: Optional[Waypoints] = None
+        self.takeoff_s = 0.0
+        self.landing_s = 0.0
+
+    def start_takeoff(self, position_ned: np.ndarray, yaw_rad: float) -> None:
+        """Arming point = home; legs up to the start altitude, then across to the start."""
+        self.home = np.array(position_ned, dtype=float)
+        start = self.track_reference(0.0)
+        p0 = self.home
+        p1 = np.array([p0[0], p0[1], start.position_ned_m[2]])
+        ts = self.takeoff_settings
+        self._up = Waypoints([p0, p1], ts.climb_speed_m_s, 0.0, start.yaw_rad)
+        self._across = Waypoints([p1, start.position_ned_m], ts.transit_speed_m_s, 0.0, start.yaw_rad)
+        self._t_up = self._up.duration_s
+        self._yaw0, self._yaw1 = yaw_rad, start.yaw_rad
+        self.takeoff_s = self._t_up + self._across.duration_s + ts.settle_s
+
+    def takeoff_reference(self, t_s: float) -> Reference:
+        """Reference t_s after arming; yaw turns from the initial heading to the start's during the climb."""
+        if t_s <= self._t_up:
+            ref = self._up.sample(t_s)
+            s, sd, sdd = min_jerk(t_s / self._t_up if self._t_up > 0 else 1.0)
+            dyaw = math.atan2(math.sin(self._yaw1 - self._yaw0), math.cos(self._yaw1 - self._yaw0))
+            ref.yaw_rad = self._yaw0 + s * dyaw
+            ref.yaw_rate_rad_s = sd / self._t_up * dyaw
+            ref.yaw_acceleration_rad_s2 = sdd / self._t_up ** 2 * dyaw
+            return ref
+        ref = self._across.sample(t_s - self._t_up)
+        return ref
+
+    def track_reference(self, t_s: float) -> Reference:
+        ref = self.trajectory.sample(t_s)
+        ref.position_ned_m = ref.position_ned_m + self.home
+        return ref
+
+    def start_landing(self, position_ned: np.ndarray, yaw_rad: float) -> None:
+        p0 = np.array(position_ned, dtype=float)
+        p1 = np.array([p0[0], p0[1], self.home[2] + self.GROUND_PRESS_M])
+        self._landing = Waypoints([p0, p1], self.landing_settings.descent_speed_m_s, 0.0, yaw_rad)
+        self.landing_s = self._landing.duration_s
+
+    def landing_reference(self, t_s: float) -> Reference:
+        return self._landing.sample(t_s)
+
+
+@dataclass
+class TickResult:
+    """What one tick decided: the setpoint message to send (None: send nothing) and the log values."""
+    message: object = None
+    reference: Optional[Reference] = None
+    out: Optional[ControlOutput] = None
+    setpoint: tuple = ()                 # sp columns: q(4), thrust, rates(3), torque(3)
+    breach: Optional[str] = None
+    phase_done: Optional[str] = None     # a phase that ended at this tick
+
+
+class FlightCore:
+    """Phase bookkeeping and one control tick, in autopilot time. Pure: the runner feeds state samples."""
+
+    def __init__(self, mission: Mission, controller: SlidingModeController, plan: FlightPlan,
+                 autopilot: Autopilot, target: tuple[int, int], hover_thrust: float) -> None:
+        self.mission = mission
+        self.ms = mission.file
+        self.controller = controller
+        self.plan = plan
+        self.autopilot = autopilot
+        self.target = target
+        self.hover_thrust = hover_thrust
+        self.phase = CONNECT
+        self.phase_t0: float = 0.0
+        self.prestream_t0: Optional[float] = None
+        self.t_track = math.nan
+        self.on_ground = True
+        self.landed_state = 0
+        self._max_torque = np.asarray(mission.vehicle.max_torque_frd_n_m)
+        self._gain = np.asarray(self.ms.rates_gain_per_s)
+
+    def enter(self, phase: str, t_s: float) -> None:
+        self.phase, self.phase_t0 = phase, t_s
+        if phase == PRESTREAM and self.prestream_t0 is None:
+            self.prestream_t0 = t_s
+
+    def idle_setpoint(self, state: VehicleState) -> TickResult:
+        """Level attitude at the current heading and zero thrust: the pre-stream / on-ground answer."""
+        yaw = float(quat_to_euler(state.quaternion)[2])
+        q = euler_to_quat(0.0, 0.0, yaw)
+        t_ms = int(round(state.t_s * 1000))
+        if self.ms.output == "torque":
+            msg = self.autopilot.torque_setpoint(t_ms, self.target, np.zeros(3), 0.0)
+            sp = (math.nan,) * 4 + (0.0,) + (math.nan,) * 3 + (0.0, 0.0, 0.0)
+        elif self.ms.output == "rates":
+            msg = self.autopilot.rates_setpoint(t_ms, self.target, np.zeros(3), 0.0)
+            sp = (math.nan,) * 4 + (0.0, 0.0, 0.0, 0.0) + (math.nan,) * 3
+        else:
+            msg = self.autopilot.attitude_setpoint(t_ms, self.target, q, 0.0)
+            sp = tuple(float(v) for v in q) + (0.0,) + (math.nan,) * 6
+        return TickResult(message=msg, setpoint=sp)
+
+    def tick(self, state: VehicleState) -> TickResult:
+        """One state sample: phase transitions, the reference, the controller, the setpoint message."""
+        t = state.t_s
+        ph = self.phase
+        if ph not in STREAMING:
+            return TickResult()
+        if ph in (PRESTREAM, TOUCHDOWN):
+            return self.idle_setpoint(state)
+        tau = t - self.phase_t0
+        done = None
+        if ph == TAKEOFF:
+            if tau >= self.plan.takeoff_s:
+                self.enter(TRACK, t)
+                done, ph, tau = TAKEOFF, TRACK, 0.0
+            else:
+                ref = self.plan.takeoff_reference(tau)
+        if ph == TRACK:
+            if tau >= self.ms.duration_s - 1e-9:
+                yaw = self.plan.track_reference(self.ms.duration_s).yaw_rad
+                self.plan.start_landing(state.position_ned_m, yaw)
+                self.enter(LAND, t)
+                done, ph, tau = TRACK, LAND, 0.0
+            else:
+                ref = self.plan.track_reference(tau)
+                self.t_track = tau
+        if ph == LAND:
+            self.t_track = math.nan
+            height = self.plan.home[2] - state.position_ned_m[2]
+            landed = self.landed_state == LANDED_ON_GROUND or (
+                tau >= self.plan.landing_s * 0.5 and height < 0.05 and float(np.linalg.norm(
+                    state.velocity_ned_m_s)) < 0.1)
+            if landed and tau > 0.5:
+                self.enter(TOUCHDOWN, t)
+                res = self.idle_setpoint(state)
+                res.phase_done = LAND
+                return res
+            ref = self.plan.landing_reference(tau)
+        res = TickResult(reference=ref, phase_done=done)
+        res.breach = check_limits(state, self.plan.home, self.ms.safety, ph)
+        height = self.plan.home[2] - state.position_ned_m[2]
+        if height < self.ms.takeoff.liftoff_height_m and ph != TRACK:
+            self.controller.reset()        # observer held at zero near the ground (no ground-reaction learning)
+        out = self.controller.update(t, state, ref)
+        res.out = out
+        t_ms = int(round(t * 1000))
+        thrust = out.thrust_normalized
+        if self.ms.output == "torque":
+            tn = out.torque_frd_n_m / self._max_torque
+            res.message = self.autopilot.torque_setpoint(t_ms, self.target, tn, thrust)
+            res.setpoint = (math.nan,) * 4 + (thrust,) + (math.nan,) * 3 + tuple(float(v) for v in tn)
+        elif self.ms.output == "rates":
+            rates = attitude_to_rates(state.quaternion, out.attitude_sp, self._gain)
+            res.message = self.autopilot.rates_setpoint(t_ms, self.target, rates, thrust)
+            res.setpoint = (math.nan,) * 4 + (thrust,) + tuple(float(v) for v in rates) + (math.nan,) * 3
+        else:
+            q = out.attitude_sp
+            res.message = self.autopilot.attitude_setpoint(t_ms, self.target, q, thrust)
+            res.setpoint = tuple(float(v) for v in q) + (thrust,) + (math.nan,) * 6
+        return res
+
+
+# --- the asyncio shell --------------------------------------------------------------------------------------------
+
+@dataclass
+class FlightResult:
+    code: int
+    message: str
+    series: Optional[Series] = None
+    link: dict = field(default_factory=dict)
+    log_path: str = ""
+    rows: int = 0
+
+
+class _Track:
+    """Rows of the tracking phase, for the summary metrics."""
+
+    def __init__(self) -> None:
+        self.t, self.p, self.r, self.yaw, self.yaw_r, self.d_true, self.d_hat = [], [], [], [], [], [], []
+
+    def add(self, t, p, r, yaw, yaw_r, d_true, d_hat) -> None:
+        self.t.append(t), self.p.append(p), self.r.append(r), self.yaw.append(yaw), self.yaw_r.append(yaw_r)
+        self.d_true.append(d_true), self.d_hat.append(d_hat)
+
+    def series(self, controller: str, output: str) -> Optional[Series]:
+        if not self.t:
+            return None
+        ch = (0, 1, 2, 3, 4, 5) if output == "torque" else (0, 1, 2)
+        if controller != "smc_do":
+            ch = ()
+        return Series(controller, output, np.asarray(self.t), np.asarray(self.p), np.asarray(self.r),
+                      np.asarray(self.yaw), np.asarray(self.yaw_r), np.asarray(self.d_true),
+                      np.asarray(self.d_hat), ch)
+
+
+class FlightRunner:
+    """Flies one mission over one link. `await run()` -> FlightResult (never raises for flight problems)."""
+
+    def __init__(self, mission: Mission, controller: SlidingModeController, trajectory, connect: str,
+                 log_path: str, hover_thrust: float, say: Callable[[str], None] = print,
+                 install_signals: bool = True, latency_ns: Optional[list] = None) -> None:
+        self.mission, self.ms = mission, mission.file
+        self.controller = controller
+        self.plan = FlightPlan(trajectory, self.ms.duration_s, self.ms.takeoff, self.ms.landing)
+        self.endpoint = parse_url(connect)
+        self.log_path = log_path
+        self.hover_thrust = hover_thrust
+        self.say = say
+        self.install_signals = install_signals
+        self.latency_ns = latency_ns
+        self.link = MavlinkLink(self.endpoint, self._on_message)
+        self.assembler = StateAssembler()
+        self.core: Optional[FlightCore] = None
+        self.autopilot: Optional[Autopilot] = None
+        self.target = (1, 1)
+        self.log: Optional[FlightLog] = None
+        self.track = _Track()
+        self._outbox: list = []
+        self._acks: dict[int, asyncio.Future] = {}
+        self._params: dict[str, asyncio.Future] = {}
+        self._hb_waiters: list[tuple[Callable, asyncio.Future]] = []
+        self._statustext: list[tuple[float, str]] = []
+        self._first_hb: Optional[asyncio.Future] = None
+        self._first_sample: Optional[asyncio.Future] = None
+        self._phase_events: dict[str, asyncio.Future] = {}
+        self._abort: Optional[asyncio.Future] = None
+        self.custom_mode = 0
+        self.armed = False
+        self.offboard_seen = False           # the HEARTBEAT has confirmed OFFBOARD/GUIDED since we asked for it
+        self.last_sample_wall = 0.0
+        self.last_hb_wall = 0.0
+        self.last_state: Optional[VehicleState] = None
+        self.d_true = np.full(6, math.nan)
+        self._dist_f = np.full(3, math.nan)
+        self._dist_t = np.full(3, math.nan)
+        self.ticks = 0
+        self.t0_wall = time.monotonic()
+        self._loop: Optional[asyncio.AbstractEventLoop] = None
+        self._signal: Optional[int] = None
+
+    # --- message intake -------------------------------------------------------------------------------------
+
+    def _on_message(self, m, t_rx_ns: int) -> None:
+        mid = m.get_msgId()
+        if mid == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+            self.assembler.attitude(m.time_boot_ms, (m.q1, m.q2, m.q3, m.q4), (m.rollspeed, m.pitchspeed,
+                                                                                  m.yawspeed))
+        elif mid == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            st = self.assembler.position(m.time_boot_ms, (m.x, m.y, m.z), (m.vx, m.vy, m.vz))
+            if st is not None:
+                self._on_state(st, t_rx_ns)
+        elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            self._on_heartbeat(m)
+        elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
+            fut = self._acks.get(m.command)
+            if fut is not None and not fut.done():
+                fut.set_result(m.result)
+        elif mid == mavlink.MAVLINK_MSG_ID_STATUSTEXT:
+            text = m.text if isinstance(m.text, str) else m.text.decode(errors="replace")
+            text = text.rstrip("\x00")
+            self._statustext.append((time.monotonic(), text))
+            del self._statustext[:-20]
+            self.say(f"autopilot: {text}")
+        elif mid == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            if self.core is not None:
+                self.core.landed_state = m.landed_state
+        elif mid == mavlink.MAVLINK_MSG_ID_DEBUG_VECT:
+            name = m.name if isinstance(m.name, str) else m.name.decode(errors="replace")
+            name = name.rstrip("\x00")
+            if name == "DIST_F":
+                self._dist_f = np.array([m.x, m.y, m.z])
+            elif name == "DIST_T":
+                self._dist_t = np.array([m.x, m.y, m.z])
+        elif mid == mavlink.MAVLINK_MSG_ID_PARAM_VALUE:
+            name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode(errors="replace")
+            fut = self._params.get(name.rstrip("\x00"))
+            if fut is not None and not fut.done():
+                fut.set_result(m.param_value)
+
+    def _on_heartbeat(self, m) -> None:
+        if self.autopilot is None:
+            ap = detect(m)
+            if ap is None or m.get_srcComponent() != 1:
+                return
+            want = self.ms.autopilot
+            if want != "auto" and want != ap.name:
+                if self._first_hb is not None and not self._first_hb.done():
+                    self._first_hb.set_exception(FlightError(
+                        f"the autopilot is {ap.name}, but the mission says autopilot: {want}"))
+                return
+            if isinstance(ap, ArduPilot):
+                ap.guided_mode = AP_GUIDED_NOGPS if self.ms.ardupilot.guided_mode == "GUIDED_NOGPS" else AP_GUIDED
+            self.autopilot = ap
+            self.target = (m.get_srcSystem(), m.get_srcComponent())
+            self.link.lock_peer(*self.target)
+            if self._first_hb is not None and not self._first_hb.done():
+                self._first_hb.set_result(m)
+        if m.get_srcComponent() != self.target[1]:
+            return
+        self.last_hb_wall = time.monotonic()
+        self.custom_mode = m.custom_mode
+        self.armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        in_off = self.autopilot.in_offboard(m.custom_mode)
+        core = self.core
+        if core is not None and self.offboard_seen and not in_off and core.phase in STREAMING:
+            self._handover(f"the autopilot is now in {self.autopilot.mode_name(m.custom_mode)} "
+                           f"(pilot or failsafe took over); our setpoints stopped", EXIT_HANDOVER)
+        for pred, fut in list(self._hb_waiters):
+            if not fut.done() and pred(m):
+                fut.set_result(m)
+
+    def _on_state(self, st: VehicleState, t_rx_ns: int) -> None:
+        self.last_sample_wall = time.monotonic()
+        self.last_state = st
+        if self._first_sample is not None and not self._first_sample.done():
+            self._first_sample.set_result(st)
+        core = self.core
+        if core is None:
+            return
+        try:
+            res = core.tick(st)
+        except Exception as exc:          # a bug in the tick must not leave a stale setpoint streaming
+            import traceback
+            traceback.print_exc()
+            self._handover(f"internal error in the control tick: {exc!r}", EXIT_FAILED)
+            return
+        # commands queued for this tick go before its setpoint (the lockstep answer is the last message)
+        if self._outbox:
+            for msg in self._outbox:
+                self.link.send(msg)
+            self._outbox.clear()
+        if res.message is not None:
+            self.link.send(res.message)
+            if self.latency_ns is not None:
+                self.latency_ns.append(time.perf_counter_ns() - t_rx_ns)
+        self.ticks += 1
+        self._log_row(st, res)
+        if res.phase_done is not None:
+            fut = self._phase_events.get(res.phase_done)
+            if fut is not None and not fut.done():
+                fut.set_result(st)
+        if res.breach is not None and core.phase in FLYING:
+            self._handover(f"safety limit: {res.breach}", EXIT_HANDOVER, action=self.ms.safety.breach_action)
+
+    # --- log ------------------------------------------------------------------------------------------------
+
+    def _log_row(self, st: VehicleState, res: TickResult) -> None:
+        core = self.core
+        eta = quat_to_euler(st.quaternion)
+        w = euler_rate_matrix(eta[0], eta[1])
+        d_true = np.concatenate((self._dist_f, w.T @ self._dist_t))
+        ref, out = res.reference, res.out
+        nan3 = (math.nan,) * 3
+        rp = tuple(ref.position_ned_m) if ref is not None else nan3
+        rv = tuple(ref.velocity_ned_m_s) if ref is not None else nan3
+        ryaw = ref.yaw_rad if ref is not None else math.nan
+        err = tuple(st.position_ned_m - ref.position_ned_m) if ref is not None else nan3
+        eyaw = math.atan2(math.sin(eta[2] - ryaw), math.cos(eta[2] - ryaw)) if ref is not None else math.nan
+        u = tuple(out.u) if out is not None else (math.nan,) * 6
+        dh = tuple(out.d_hat) if out is not None else (math.nan,) * 6
+        sp = res.setpoint or (math.nan,) * 11
+        ls = self.link.stats
+        if core.phase == TRACK and ref is not None and out is not None:
+            self.track.add(core.t_track, st.position_ned_m.copy(), np.array(rp), float(eta[2]), ryaw, d_true,
+                           out.d_hat.copy())
+        if self.log is None:
+            return
+        row = [time.monotonic() - self.t0_wall, st.t_s, int(round(st.t_s * 1000)),
+               core.t_track if core.phase == TRACK else math.nan, core.phase, self.ms.law, self.ms.output]
+        row += list(st.position_ned_m) + list(st.velocity_ned_m_s) + list(st.quaternion) + list(eta)
+        row += list(st.rates_frd_rad_s) + list(rp) + list(rv) + [ryaw] + list(err) + [eyaw]
+        row += list(u) + list(dh) + list(d_true) + list(sp)
+        row += [ls.rx_messages, ls.rx_bad, ls.rx_foreign, ls.tx_messages, ls.tx_errors]
+        self.log.write(row)
+
+    # --- commands -------------------------------------------------------------------------------------------
+
+    def _send_soon(self, msg) -> None:
+        """Send with the next tick (before its setpoint) while streaming, else at once."""
+        if self.core is not None and self.core.phase in STREAMING:
+            self._outbox.append(msg)
+        else:
+            self.link.send(msg)
+
+    def _recent_text(self, since: float) -> str:
+        texts = [t for (w, t) in self._statustext if w >= since]
+        return "; ".join(texts)
+
+    async def command(self, cmd, what: str, check: bool = True) -> int:
+        """Send a COMMAND_LONG and wait for its ACK; raises FlightError naming the step, result and STATUSTEXT."""
+        loop = asyncio.get_running_loop()
+        fut = loop.create_future()
+        self._acks[cmd.command] = fut
+        t_sent = time.monotonic()
+        self._send_soon(cmd.message(*self.target))
+        try:
+            result = await asyncio.wait_for(fut, self.ms.timeouts.command_s)
+        except asyncio.TimeoutError:
+            raise FlightError(f"{what}: no COMMAND_ACK from the autopilot within {self.ms.timeouts.command_s:g} s"
+                              ) from None
+        finally:
+            self._acks.pop(cmd.command, None)
+        if check and result != mavlink.MAV_RESULT_ACCEPTED:
+            await asyncio.sleep(0.15)        # the reason comes as STATUSTEXT right after the ACK
+            text = self._recent_text(t_sent - 0.05)
+            raise FlightError(f"{what} refused by the autopilot: {result_name(result)}"
+                              + (f" ({text})" if text else ""))
+        return result
+
+    async def wait_heartbeat(self, pred: Callable, what: str, timeout_s: float):
+        loop = asyncio.get_running_loop()
+        fut = loop.create_future()
+        entry = (pred, fut)
+        self._hb_waiters.append(entry)
+        try:
+            return await asyncio.wait_for(fut, timeout_s)
+        except asyncio.TimeoutError:
+            text = self._recent_text(time.monotonic() - timeout_s)
+            mode = self.autopilot.mode_name(self.custom_mode) if self.autopilot else "?"
+            raise FlightError(f"{what}: not confirmed by the HEARTBEAT within {timeout_s:g} s (mode {mode}, "
+                              f"{'armed' if self.armed else 'disarmed'})" + (f"; autopilot: {text}" if text else "")
+                              ) from None
+        finally:
+            self._hb_waiters.remove(entry)
+
+    async def read_param(self, name: str) -> float:
+        loop = asyncio.get_running_loop()
+        fut = loop.create_future()
+        self._params[name] = fut
+        try:
+            for _ in range(3):
+                self._send_soon(mavlink.MAVLink_param_request_read_message(*self.target, name.encode(), -1))
+                try:
+                    return await asyncio.wait_for(asyncio.shield(fut), self.ms.timeouts.command_s / 3)
+                except asyncio.TimeoutError:
+                    continue
+            raise FlightError(f"parameter {name}: no PARAM_VALUE within {self.ms.timeouts.command_s:g} s")
+        finally:
+            self._params.pop(name, None)
+
+    async def write_param(self, name: str, value: float, param_type: int) -> float:
+        loop = asyncio.get_running_loop()
+        fut = loop.create_future()
+        self._params[name] = fut
+        try:
+            self._send_soon(mavlink.MAVLink_param_set_message(*self.target, name.encode(), float(value), param_type))
+            try:
+                return await asyncio.wait_for(fut, self.ms.timeouts.command_s)
+            except asyncio.TimeoutError:
+                raise FlightError(f"setting {name}: no PARAM_VALUE echo within {self.ms.timeouts.command_s:g} s"
+                                  ) from None
+        finally:
+            self._params.pop(name, None)
+
+    def _phase_event(self, phase: str) -> asyncio.Future:
+        fut = asyncio.get_running_loop().create_future()
+        self._phase_events[phase] = fut
+        return fut
+
+    # --- failsafes ------------------------------------------------------------------------------------------
+
+    def _handover(self, reason: str, code: int, action: Optional[str] = None) -> None:
+        """Stop our setpoints now, reset the controller, leave the vehicle to the autopilot (optionally ask it
+        to Land / Hold). Ends the mission with `code`."""
+        core = self.core
+        if core is None or core.phase in (HANDOVER, DONE):
+            return
+        core.enter(HANDOVER, self.last_state.t_s if self.last_state else 0.0)
+        self._outbox.clear()
+        self.controller.reset()
+        self.say(f"offboard: {reason}")
+        if action is not None and self.autopilot is not None:
+            cmd = self.autopilot.set_land() if action == "land" else self.autopilot.set_hold()
+            self.link.send(cmd.message(*self.target))
+            self.say(f"offboard: asked the autopilot to {action}")
+        if self._abort is not None and not self._abort.done():
+            self._abort.set_result(FlightError(reason, code))
+
+    async def _watchdog(self) -> None:
+        sf = self.ms.safety
+        while True:
+            await asyncio.sleep(0.02)
+            core = self.core
+            if core is None or core.phase not in STREAMING:
+                continue
+            now = time.monotonic()
+            age = now - self.last_sample_wall
+            if age > sf.telemetry_timeout_s:
+                self._handover(f"telemetry lost: no state sample for {age:.2f} s (limit "
+                               f"{sf.telemetry_timeout_s:g} s); our setpoints stopped, the vehicle is left to the "
+                               f"autopilot's failsafe", EXIT_HANDOVER)
+            elif now - self.last_hb_wall > sf.heartbeat_timeout_s:
+                self._handover(f"autopilot HEARTBEAT lost for {now - self.last_hb_wall:.1f} s; our setpoints "
+                               f"stopped", EXIT_HANDOVER)
+
+    async def _heartbeats(self) -> None:
+        while True:
+            self.link.send(mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                mavlink.MAV_STATE_ACTIVE, 3))
+            await asyncio.sleep(1.0)
+
+    def _on_signal(self, signum: int) -> None:
+        if self._signal is not None:          # second Ctrl-C: leave now
+            if self._abort is not None and not self._abort.done():
+                self._abort.set_result(FlightError("interrupted twice: leaving without waiting", EXIT_SIGINT))
+            return
+        self._signal = signum
+        name = "SIGINT" if signum == signal.SIGINT else "SIGTERM"
+        code = EXIT_SIGINT if signum == signal.SIGINT else EXIT_SIGTERM
+        if self._abort is not None and not self._abort.done():
+            self._abort.set_result(FlightError(f"{name}: landing", code))
+
+    # --- the mission ----------------------------------------------------------------------------------------
+
+    async def _connect(self) -> None:
+        ms = self.ms
+        loop = asyncio.get_running_loop()
+        self._first_hb = loop.create_future()
+        self.say(f"offboard: waiting for the autopilot's HEARTBEAT on {self.endpoint} ...")
+        try:
+            await asyncio.wait_for(self._first_hb, ms.timeouts.heartbeat_s)
+        except asyncio.TimeoutError:
+            raise FlightError(f"no autopilot HEARTBEAT on {self.endpoint} within {ms.timeouts.heartbeat_s:g} s "
+                              f"(is the autopilot running and sending to this port?)") from None
+        ap = self.autopilot
+        self.say(f"offboard: found {ap.name} (system {self.target[0]}), mode {ap.mode_name(self.custom_mode)}")
+        self._first_sample = loop.create_future()
+        rate = ms.loop_rate_hz
+        for msg_id, hz in ((mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, rate),
+                           (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, rate),
+                           (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5.0)):
+            res = await self.command(ap.message_interval(msg_id, hz), f"SET_MESSAGE_INTERVAL {msg_id}", check=False)
+            if res != mavlink.MAV_RESULT_ACCEPTED:
+                self.say(f"offboard: warning: stream {msg_id} at {hz:g} Hz: {result_name(res)}")
+        try:
+            st = await asyncio.wait_for(self._first_sample, ms.timeouts.telemetry_s)
+        except asyncio.TimeoutError:
+            raise FlightError(f"no ATTITUDE_QUATERNION + LOCAL_POSITION_NED from the autopilot within "
+                              f"{ms.timeouts.telemetry_s:g} s") from None
+        if self.armed:
+            raise FlightError("the vehicle is already armed: land and disarm it before starting a mission")
+        self.last_state = st
+
+    async def _mission(self) -> None:
+        ms = self.ms
+        ap = self.autopilot
+        core = self.core
+        t_now = self.last_state.t_s
+        core.enter(PRESTREAM, t_now)
+        if isinstance(ap, ArduPilot):
+            await self._ardupilot_guid_options()
+        # pre-stream >= prestream_s of autopilot time (and wall time, for a real autopilot)
+        t_wall = time.monotonic()
+        while True:
+            await asyncio.sleep(0.02)
+            st = self.last_state
+            if st.t_s - core.prestream_t0 >= ms.timeouts.prestream_s and \
+                    time.monotonic() - t_wall >= min(ms.timeouts.prestream_s, 0.2):
+                break
+            if time.monotonic() - t_wall > ms.timeouts.prestream_s + ms.timeouts.telemetry_s + 5:
+                raise FlightError("pre-stream: the autopilot's clock does not advance")
+        self.say(f"offboard: streaming setpoints; switching to {ap.offboard_mode_name}")
+        await self.command(ap.set_offboard(), f"switching to {ap.offboard_mode_name}")
+        await self.wait_heartbeat(lambda m: ap.in_offboard(m.custom_mode), f"switching to {ap.offboard_mode_name}",
+                                  ms.timeouts.mode_s)
+        self.offboard_seen = True
+        await self.command(ap.arm(), "arming")
+        await self.wait_heartbeat(lambda m: m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED, "arming",
+                                  ms.timeouts.mode_s)
+        st = self.last_state
+        self.controller.reset()
+        yaw = float(quat_to_euler(st.quaternion)[2])
+        self.plan.start_takeoff(st.position_ned_m, yaw)
+        took_off, tracked, landed = (self._phase_event(p) for p in (TAKEOFF, TRACK, LAND))
+        core.enter(TAKEOFF, st.t_s)
+        self.say(f"offboard: armed; taking off to the trajectory start ({self.plan.takeoff_s:.1f} s)")
+        await took_off
+        self.say(f"offboard: tracking the trajectory for {ms.duration_s:g} s")
+        await tracked
+        if ms.landing.mode == "autopilot":
+            self.say("offboard: tracking done; handing over to the autopilot's Land")
+            await self._autopilot_land("landing")
+            return
+        self.say("offboard: tracking done; descending")
+        await asyncio.wait_for(landed, ms.landing.timeout_s)
+        self.say("offboard: on the ground; disarming")
+        try:
+            await self._disarm_on_ground()
+        except FlightError as exc:
+            self.say(f"offboard: {exc}; handing over to the autopilot's Land")
+            await self._autopilot_land("landing")
+            return
+        core.enter(DONE, self.last_state.t_s)
+
+    async def _disarm_on_ground(self) -> None:
+        """Idle thrust until the autopilot's land detector says ON_GROUND (or 1 s if it reports no landed
+        state), then disarm; a refusal is retried until landing.timeout_s."""
+        ms, core = self.ms, self.core
+        t_touch = time.monotonic()
+        deadline = t_touch + ms.landing.timeout_s
+        last_exc: Optional[FlightError] = None
+        while time.monotonic() < deadline:
+            no_state = core.landed_state == mavlink.MAV_LANDED_STATE_UNDEFINED and time.monotonic() - t_touch > 1.0
+            if core.landed_state == LANDED_ON_GROUND or no_state:
+                try:
+                    await self.command(self.autopilot.disarm(), "disarming")
+                    await self.wait_heartbeat(lambda m: not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
+                                              "disarming", ms.timeouts.mode_s)
+                    return
+                except FlightError as exc:
+                    last_exc = exc
+                    await asyncio.sleep(0.5)
+                    continue
+            await asyncio.sleep(0.05)
+        raise last_exc or FlightError(f"disarming: the autopilot did not report the vehicle on the ground within "
+                                      f"{ms.landing.timeout_s:g} s")
+
+    async def _ardupilot_guid_options(self) -> None:
+        value = int(await self.read_param("GUID_OPTIONS"))
+        if value & GUID_OPTIONS_THRUST_BIT:
+            return
+        if not self.ms.ardupilot.set_guid_options:
+            raise FlightError(f"ArduPilot GUID_OPTIONS = {value} lacks bit 3 (8): SET_ATTITUDE_TARGET thrust would be "
+                              f"read as a climb rate; set GUID_OPTIONS to {value | 8} or ardupilot.set_guid_options: "
+                              f"true")
+        new = await self.write_param("GUID_OPTIONS", value | GUID_OPTIONS_THRUST_BIT, mavlink.MAV_PARAM_TYPE_INT32)
+        if not int(new) & GUID_OPTIONS_THRUST_BIT:
+            raise FlightError(f"ArduPilot refused GUID_OPTIONS = {value | 8} (reads back {int(new)})")
+        self.say(f"offboard: set GUID_OPTIONS = {int(new)} (thrust-as-thrust)")
+
+    async def _autopilot_land(self, what: str) -> None:
+        """Stop streaming, command Land, wait (logging) until disarmed."""
+        core = self.core
+        core.enter(HANDOVER, self.last_state.t_s if self.last_state else 0.0)
+        self.controller.reset()
+        await self.command(self.autopilot.set_land(), f"{what}: switching to Land")
+        await self.wait_heartbeat(lambda m: not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
+                                  f"{what}: landed and disarmed", self.ms.landing.timeout_s)
+
+    async def run(self) -> FlightResult:
+        """Connect and fly; returns the result with the exit code and a one-line message."""
+        loop = self._loop = asyncio.get_running_loop()
+        self._abort = loop.create_future()
+        tasks: list[asyncio.Task] = []
+        code, message = EXIT_OK, "flight complete: landed and disarmed"
+        try:
+            await self.link.open()
+            tasks.append(asyncio.ensure_future(self._heartbeats()))
+            if self.install_signals:
+                for sig in (signal.SIGINT, signal.SIGTERM):
+                    loop.add_signal_handler(sig, self._on_signal, sig)
+            await self._race(self._connect())
+            self.log = FlightLog(self.log_path)
+            self.core = FlightCore(self.mission, self.controller, self.plan, self.autopilot, self.target,
+                                   self.hover_thrust)
+            tasks.append(asyncio.ensure_future(self._watchdog()))
+            await self._race(self._mission())
+        except FlightError as exc:
+            code, message = exc.code, str(exc)
+            if code in (EXIT_SIGINT, EXIT_SIGTERM) and self._signal is not None:
+                message = await self._land_after_signal(message)
+        except Exception as exc:      # a bug: still hand over and close the log
+            code, message = EXIT_FAILED, f"internal error: {exc!r}"
+            self._handover(message, EXIT_FAILED)
+            import traceback
+            traceback.print_exc()
+        finally:
+            if self.core is not None and self.core.phase in STREAMING:
+                self.core.enter(HANDOVER, self.last_state.t_s if self.last_state else 0.0)
+            for t in tasks:
+                t.cancel()
+            if self.install_signals:
+                for sig in (signal.SIGINT, signal.SIGTERM):
+                    try:
+                        loop.remove_signal_handler(sig)
+                    except (ValueError, RuntimeError):
+                        pass
+            if self.log is not None:
+                self.log.close()
+            self.link.close()
+        series = self.track.series(self.ms.law, self.ms.output)
+        return FlightResult(code, message, series, self.link.stats.as_dict(), self.log_path,
+                            self.log.rows if self.log else 0)
+
+    async def _race(self, coro) -> None:
+        """Run coro until it finishes or an abort (handover, signal) arrives; an abort raises its FlightError."""
+        task = asyncio.ensure_future(coro)
+        done, _ = await asyncio.wait({task, self._abort}, return_when=asyncio.FIRST_COMPLETED)
+        if task in done:
+            task.result()
+            return
+        task.cancel()
+        try:
+            await task
+        except (asyncio.CancelledError, FlightError):
+            pass
+        raise self._abort.result()
+
+    async def _land_after_signal(self, message: str) -> str:
+        """Ctrl-C / SIGTERM: if flying, ask the autopilot to Land and wait until it has disarmed."""
+        core = self.core
+        if core is None or self.autopilot is None or not self.armed:
+            return message.replace(": landing", ": stopped (not flying)")
+        self._abort = asyncio.get_running_loop().create_future()   # a second signal aborts the wait
+        self.say("offboard: interrupted in flight: commanding Land and waiting for the vehicle to disarm "
+                 "(Ctrl-C again to leave at once)")
+        try:
+            await self._race(self._autopilot_land("landing after interrupt"))
+        except FlightError as exc:
+            return f"{message}: {exc}"
+        return message.replace(": landing", ": landed by the autopilot and disarmed")
+

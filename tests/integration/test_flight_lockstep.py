@@ -1,0 +1,44 @@
+"""Full flights over real UDP against the lockstep mock: PX4 and ArduPilot personalities, and the log."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from offboard.commands.fly import fly_async, summary
+from offboard.flightlog import read_log
+from offboard.settings import load_mission
+
+from flight_helpers import lockstep_mock, write_mission
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+async def test_full_flight_lands_and_disarms(tmp_path, autopilot):
+    mission = load_mission(write_mission(tmp_path))
+    async with lockstep_mock(autopilot) as mock:
+        res = await fly_async(mission, connect=f"udpout://127.0.0.1:{mock.port}", say=lambda s: None,
+                              install_signals=False)
+        assert res.code == 0, res.message
+        assert not mock.commander.armed
+    m = summary(res)
+    assert m is not None and m["rmse_position_m"] < 0.15
+    assert m["link"]["rx_bad"] == 0 and m["link"]["tx_errors"] == 0
+    cols, phases, cut = read_log(res.log_path)
+    assert cut == 0
+    assert {"prestream", "takeoff", "track", "land", "touchdown"} <= set(phases)
+    # the log's tracking rows give the same error as the in-memory summary
+    track = np.array([p == "track" for p in phases])
+    err = np.sqrt(cols["err_x_m"][track] ** 2 + cols["err_y_m"][track] ** 2 + cols["err_z_m"][track] ** 2)
+    assert np.sqrt(np.mean(err ** 2)) == pytest.approx(m["rmse_position_m"], rel=1e-3)
+    # the mock publishes the true disturbance: logged while flying
+    assert np.isfinite(cols["d_true_x"][track]).all()
+
+
+async def test_flight_with_rates_and_torque_outputs(tmp_path):
+    for output in ("rates", "torque"):
+        mission = load_mission(write_mission(tmp_path, f"{output}.yaml", output=output, duration_s=3.0,
+                                             log_path=str(tmp_path / f"{output}.csv")))
+        async with lockstep_mock("px4") as mock:
+            res = await fly_async(mission, connect=f"udpout://127.0.0.1:{mock.port}", say=lambda s: None,
+                                  install_signals=False)
+        assert res.code == 0, (output, res.message)
+        assert summary(res)["rmse_position_m"] < 0.3, output
