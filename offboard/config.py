@@ -57,18 +57,27 @@ def allowed_range(meta: dict) -> str:
     return f"{left}, {right}{unit}"
 
 
+def _show(value: Any) -> str:
+    """A value for an error message: its repr, cut to one short line."""
+    text = repr(value).replace("\n", " ")
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
 def _fail(file: str, key: str, msg: str) -> typing.NoReturn:
     raise ConfigError(f"{file}: {key}: {msg}")
 
 
 def _check_number(value: Any, kind: type, meta: dict, file: str, key: str) -> float | int:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        _fail(file, key, f"expected a number in {allowed_range(meta)}, got {value!r}")
-    if kind is int and not float(value).is_integer():
-        _fail(file, key, f"expected an integer in {allowed_range(meta)}, got {value!r}")
-    v = float(value)
+        _fail(file, key, f"expected a number in {allowed_range(meta)}, got {_show(value)}")
+    try:
+        v = float(value)
+    except OverflowError:
+        v = math.inf
+    if kind is int and math.isfinite(v) and not v.is_integer():
+        _fail(file, key, f"expected an integer in {allowed_range(meta)}, got {_show(value)}")
     if not math.isfinite(v):
-        _fail(file, key, f"expected a finite number in {allowed_range(meta)}, got {value!r}")
+        _fail(file, key, f"expected a finite number in {allowed_range(meta)}, got {_show(value)}")
     lo, hi = meta.get("min"), meta.get("max")
     too_low = lo is not None and (v <= lo if meta.get("min_exclusive") else v < lo)
     if too_low or (hi is not None and v > hi):
@@ -91,7 +100,7 @@ def _convert(value: Any, tp: Any, meta: dict, file: str, key: str) -> Any:
     if origin is tuple:
         inner = typing.get_args(tp)[0]
         if not isinstance(value, (list, tuple)):
-            _fail(file, key, f"expected a list of {meta.get('shape') or ''} numbers in {allowed_range(meta)}, got {value!r}")
+            _fail(file, key, f"expected a list of {meta.get('shape') or ''} numbers in {allowed_range(meta)}, got {_show(value)}")
         n = meta.get("shape")
         nested = typing.get_origin(inner) is tuple or dataclasses.is_dataclass(inner)
         if n is not None and not nested and len(value) != n:
@@ -103,11 +112,11 @@ def _convert(value: Any, tp: Any, meta: dict, file: str, key: str) -> Any:
         return _check_number(value, tp, meta, file, key)
     if tp is bool:
         if not isinstance(value, bool):
-            _fail(file, key, f"expected true or false, got {value!r}")
+            _fail(file, key, f"expected true or false, got {_show(value)}")
         return value
     if tp is str:
         if not isinstance(value, str) or not value:
-            _fail(file, key, f"expected a non-empty string, got {value!r}")
+            _fail(file, key, f"expected a non-empty string, got {_show(value)}")
         return value
     raise TypeError(f"unsupported settings type {tp!r}")  # a programming error, not a user error
 
