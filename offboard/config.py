@@ -81,7 +81,7 @@ def _check_number(value: Any, kind: type, meta: dict, file: str, key: str) -> fl
     lo, hi = meta.get("min"), meta.get("max")
     too_low = lo is not None and (v <= lo if meta.get("min_exclusive") else v < lo)
     if too_low or (hi is not None and v > hi):
-        _fail(file, key, f"{value!r} is out of range, allowed {allowed_range(meta)}: {meta.get('description', '')}")
+        _fail(file, key, f"{_show(value)} is out of range, allowed {allowed_range(meta)}: {meta.get('description', '')}")
     return int(v) if kind is int else v
 
 
@@ -95,7 +95,7 @@ def _convert(value: Any, tp: Any, meta: dict, file: str, key: str) -> Any:
     if origin is Literal:
         choices = typing.get_args(tp)
         if value not in choices:
-            _fail(file, key, f"{value!r} is not one of {', '.join(map(str, choices))}")
+            _fail(file, key, f"{_show(value)} is not one of {', '.join(map(str, choices))}")
         return value
     if origin is tuple:
         inner = typing.get_args(tp)[0]
