@@ -623,6 +623,17 @@ class FlightRunner:
                 self._handover(f"autopilot HEARTBEAT lost for {now - self.last_hb_wall:.1f} s; our setpoints "
                                f"stopped", EXIT_HANDOVER)
 
+    async def _poke(self) -> None:
+        """Where we know the autopilot's address (udpout, serial), ask for its HEARTBEAT instead of waiting up
+        to a second for the next one (REQUEST_MESSAGE, broadcast)."""
+        if self.endpoint.kind == "udpin":
+            return
+        req = mavlink.MAVLink_command_long_message(0, 0, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                                   mavlink.MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0, 0, 0)
+        while True:
+            self.link.send(req)
+            await asyncio.sleep(0.25)
+
     async def _heartbeats(self) -> None:
         while True:
             self.link.send(mavlink.MAVLink_heartbeat_message(
@@ -648,11 +659,14 @@ class FlightRunner:
         loop = asyncio.get_running_loop()
         self._first_hb = loop.create_future()
         self.say(f"offboard: waiting for the autopilot's HEARTBEAT on {self.endpoint} ...")
+        poke = asyncio.ensure_future(self._poke())
         try:
             await asyncio.wait_for(self._first_hb, ms.timeouts.heartbeat_s)
         except asyncio.TimeoutError:
             raise FlightError(f"no autopilot HEARTBEAT on {self.endpoint} within {ms.timeouts.heartbeat_s:g} s "
                               f"(is the autopilot running and sending to this port?)") from None
+        finally:
+            poke.cancel()
         ap = self.autopilot
         self.say(f"offboard: found {ap.name} (system {self.target[0]}), mode {ap.mode_name(self.custom_mode)}")
         self._first_sample = loop.create_future()

@@ -1,0 +1,94 @@
+"""`offboard demo [--json PATH] [--plots DIR]`: the paper's comparison over the real MAVLink loop.
+
+Starts the bundled mock autopilot (PX4 personality, lockstep, the paper scenario's vehicle, disturbance and seed)
+on a free UDP port, and flies the paper's spiral with SMC and then with SMC+DO through real UDP: take-off flown
+by our controller, 30 s of tracking with attitude setpoints at the scenario's rate, descent and disarm. A fresh
+mock for each law, so both fly the same disturbance from the same start. Prints the side-by-side table; the JSON
+has the keys of `offboard sim --json` plus `link` counters per run.
+"""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import tempfile
+import time
+from pathlib import Path
+
+from ..build import build_controller, build_trajectory, check_feasible
+from ..flight import FlightRunner
+from ..report import metrics, plot, table
+from ..settings import Mission, MissionSettings, load_scenario
+
+DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "configs" / "scenarios" / "paper_spiral.yaml"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="fly the paper's spiral with SMC and SMC+DO on the bundled mock over UDP")
+    p.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario file (default: the paper's)")
+    p.add_argument("--controller", default="smc,smc_do", help="comma-separated laws (default smc,smc_do)")
+    p.add_argument("--json", metavar="PATH", help="write the metrics as JSON ({'runs': [...]})")
+    p.add_argument("--plots", metavar="DIR", help="write PNG figures into DIR")
+    p.add_argument("--logs", metavar="DIR", help="keep the flight logs in DIR (default: a temporary folder)")
+    p.set_defaults(func=run)
+
+
+def demo_mission(scenario, law: str, log_path: Path) -> Mission:
+    sf = scenario.file
+    ms = MissionSettings(vehicle=str(scenario.path), controller=str(scenario.path), law=law,
+                         trajectory=sf.trajectory, duration_s=sf.duration_s, output="attitude",
+                         loop_rate_hz=1.0 / sf.dt_s, connect="udpout://127.0.0.1:14580", log_path=str(log_path))
+    return Mission(path=scenario.path, file=ms, vehicle=scenario.vehicle, controller=scenario.controller)
+
+
+async def fly_on_mock(scenario, law: str, log_path: Path, say=lambda s: None):
+    """One flight of `law` against a fresh lockstep mock; returns the FlightResult."""
+    from mock_autopilot.server import MockAutopilot, MockOptions   # the bundled mock, only here
+
+    sf = scenario.file
+    mission = demo_mission(scenario, law, log_path)
+    traj = build_trajectory(sf.trajectory, scenario.path, sf.duration_s)
+    check_feasible(traj, sf.trajectory, scenario.vehicle, scenario.controller, sf.duration_s, scenario.path)
+    ctrl = build_controller(scenario.vehicle, scenario.controller, law, "attitude", sf.mismatch)
+    hover = scenario.vehicle.hover_thrust * sf.mismatch.hover_thrust_scale
+    opts = MockOptions(scenario_path=scenario.path, bind=("127.0.0.1", 0), remote=None, lockstep=True,
+                       physics_dt_s=sf.physics_dt_s)
+    async with MockAutopilot(opts) as mock:
+        runner = FlightRunner(mission, ctrl, traj, f"udpout://127.0.0.1:{mock.port}", str(log_path), hover,
+                              say=say, install_signals=False)
+        return await runner.run()
+
+
+def run(args: argparse.Namespace) -> int:
+    from .sim import parse_controllers
+
+    laws = parse_controllers(args.controller)
+    scenario = load_scenario(args.scenario)
+    log_dir = Path(args.logs) if args.logs else Path(tempfile.mkdtemp(prefix="offboard-demo-"))
+    print(f"demo: {args.scenario} on the bundled mock (lockstep, PX4 personality) over UDP; "
+          f"{scenario.file.duration_s:g} s spiral, attitude setpoints at {1 / scenario.file.dt_s:g} Hz")
+    results, runs = [], []
+    for law in laws:
+        t0 = time.monotonic()
+        res = asyncio.run(fly_on_mock(scenario, law, log_dir / f"demo_{law}.csv"))
+        dt = time.monotonic() - t0
+        if res.code != 0 or res.series is None:
+            print(f"offboard: demo flight with {law} failed: {res.message}")
+            return 1
+        m = metrics(res.series)
+        m["link"] = dict(res.link)
+        runs.append(m)
+        results.append(res)
+        print(f"  {law}: flown, landed and disarmed in {dt:.1f} s wall; log {res.log_path}")
+    print(table(runs))
+    if len(runs) == 2 and runs[0]["controller"] == "smc":
+        ratio = runs[1]["rmse_position_after_5s_m"] / runs[0]["rmse_position_after_5s_m"]
+        print(f"SMC+DO / SMC 3-D position RMSE after 5 s: {ratio:.2f}")
+    if args.json:
+        doc = runs[0] if len(runs) == 1 else {"runs": runs}
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+    if args.plots:
+        files = plot([r.series for r in results], args.plots)
+        print(f"plots: {', '.join(str(f) for f in files)}")
+    return 0
