@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mock_autopilot.sim import run_scenario, to_vehicle_state
+from mock_autopilot.disturbance import Disturbances
+from mock_autopilot.sim import run_scenario, send_setpoint, to_vehicle_state
 from mock_autopilot.plant import Plant
 from offboard.build import build_controller, build_trajectory
 from offboard.settings import load_scenario
@@ -25,14 +26,18 @@ def time_controller(law: str, output: str, ticks: int) -> dict:
     sc = load_scenario(SCENARIO)
     ctrl = build_controller(sc.vehicle, sc.controller, law, output)
     traj = build_trajectory(sc.file.trajectory, sc.path)
-    plant = Plant(sc.vehicle, None, position_ned_m=traj.sample(0).position_ned_m)
-    # a realistic stream of states: record a short flight first, then time the controller on it
+    ref0 = traj.sample(0.0)
+    plant = Plant(sc.vehicle, Disturbances.from_settings(sc.file.disturbance, 1, 0.001),
+                  position_ned_m=ref0.position_ned_m, yaw_rad=ref0.yaw_rad)
+    plant.dynamics.reset(ref0.position_ned_m, ref0.yaw_rad, motor_thrust_n=[sc.vehicle.mass_kg * 9.80665 / 4] * 4)
+    max_torque = np.asarray(sc.vehicle.max_torque_frd_n_m)
+    # a realistic stream of states: fly the disturbed spiral at 250 Hz with this very controller and output,
+    # then time the controller alone on the recorded samples
     states = []
     for k in range(ticks):
         st = plant.state
         states.append((k * 0.004, to_vehicle_state(st), traj.sample(k * 0.004)))
-        out = ctrl.update(k * 0.004, states[-1][1], states[-1][2])
-        plant.set_attitude_target(out.attitude_sp, out.thrust_normalized)
+        send_setpoint(plant, ctrl.update(*states[-1]), max_torque)
         for _ in range(4):
             plant.step()
     ctrl.reset()
