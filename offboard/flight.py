@@ -116,6 +116,19 @@ def check_limits(state: VehicleState, home_ned: np.ndarray, safety, phase: str) 
     return None
 
 
+MIN_JERK_PEAK = 10.0 / math.sqrt(3.0)   # peak acceleration of a min-jerk leg = 5.77 L / T^2
+
+
+def leg_speed(p0: np.ndarray, p1: np.ndarray, speed_m_s: float, max_acc_m_s2: float) -> float:
+    """Mean speed of a min-jerk leg from p0 to p1: `speed_m_s`, or slower so the peak acceleration stays
+    below max_acc_m_s2."""
+    length = float(np.linalg.norm(np.asarray(p1) - np.asarray(p0)))
+    if length < 1e-6:
+        return speed_m_s
+    t = max(length / speed_m_s, math.sqrt(MIN_JERK_PEAK * length / max_acc_m_s2))
+    return length / t
+
+
 class FlightPlan:
     """The reference of each phase, NED relative to the take-off point `home_ned` (set at arming).
 
@@ -142,8 +155,10 @@ class FlightPlan:
         p0 = self.home
         p1 = np.array([p0[0], p0[1], start.position_ned_m[2]])
         ts = self.takeoff_settings
-        self._up = Waypoints([p0, p1], ts.climb_speed_m_s, 0.0, start.yaw_rad)
-        self._across = Waypoints([p1, start.position_ned_m], ts.transit_speed_m_s, 0.0, start.yaw_rad)
+        a = ts.max_acceleration_m_s2
+        p2 = start.position_ned_m
+        self._up = Waypoints([p0, p1], leg_speed(p0, p1, ts.climb_speed_m_s, a), 0.0, start.yaw_rad)
+        self._across = Waypoints([p1, p2], leg_speed(p1, p2, ts.transit_speed_m_s, a), 0.0, start.yaw_rad)
         self._t_up = self._up.duration_s
         self._yaw0, self._yaw1 = yaw_rad, start.yaw_rad
         self.takeoff_s = self._t_up + self._across.duration_s + ts.settle_s
@@ -169,7 +184,8 @@ class FlightPlan:
     def start_landing(self, position_ned: np.ndarray, yaw_rad: float) -> None:
         p0 = np.array(position_ned, dtype=float)
         p1 = np.array([p0[0], p0[1], self.home[2] + self.GROUND_PRESS_M])
-        self._landing = Waypoints([p0, p1], self.landing_settings.descent_speed_m_s, 0.0, yaw_rad)
+        speed = leg_speed(p0, p1, self.landing_settings.descent_speed_m_s, self.takeoff_settings.max_acceleration_m_s2)
+        self._landing = Waypoints([p0, p1], speed, 0.0, yaw_rad)
         self.landing_s = self._landing.duration_s
 
     def landing_reference(self, t_s: float) -> Reference:
@@ -598,6 +614,8 @@ class FlightRunner:
         core.enter(HANDOVER, self.last_state.t_s if self.last_state else 0.0)
         self._outbox.clear()
         self.controller.reset()
+        if self.last_state is not None:
+            self._log_row(self.last_state, TickResult())   # the hand-over is in the log even with no telemetry
         self.say(f"offboard: {reason}")
         if action is not None and self.autopilot is not None:
             cmd = self.autopilot.set_land() if action == "land" else self.autopilot.set_hold()

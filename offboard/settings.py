@@ -312,6 +312,8 @@ class TakeoffSettings:
     climb_speed_m_s: float = spec("m/s", "mean climb speed of the vertical leg", 0.8, min=0.05, max=5.0)
     transit_speed_m_s: float = spec("m/s", "mean speed of the leg to the trajectory's start", 0.8, min=0.05,
                                     max=10.0)
+    max_acceleration_m_s2: float = spec("m/s^2", "peak acceleration of each take-off and landing leg (legs are "
+                                        "slowed to respect it)", 1.5, min=0.1, max=10.0)
     settle_s: float = spec("s", "hover at the trajectory's start before tracking begins", 2.0, min=0.0,
                            max=60.0)
     liftoff_height_m: float = spec("m", "height above the take-off point that counts as airborne (the observer "
