@@ -11,7 +11,7 @@ import sys
 from .config import ConfigError
 
 # subcommand modules, each with add_parser(sub) -> sets func(args) -> exit code
-COMMANDS = ("sim", "check_config", "fly", "demo", "report")
+COMMANDS = ("sim", "check_config", "fly", "demo", "report", "sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:

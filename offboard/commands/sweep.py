@@ -1,0 +1,256 @@
+"""`offboard sweep SCENARIO.yaml --n 1000`: Monte-Carlo over parameter errors and wind seeds in the batch simulator."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..build import LAWS
+from ..config import ConfigError
+from ..settings import load_scenario
+from ..sweep import DEFAULT_VARY, METRICS, aggregate, parse_vary, sample, table, truth_and_model
+
+_HELP_VARY = (f"what to vary, comma-separated (default {DEFAULT_VARY}): mass=+-P%% (true mass; the controller keeps "
+              "the vehicle file's), inertia=+-P%% (true inertia, all axes), hover_thrust=+-P%% (the controller's "
+              "hover-thrust belief), wind_seed (each run its own Dryden turbulence seed; if the scenario has "
+              "Dryden turbulence off, this turns it on with the scenario's dryden settings - the defaults "
+              "sigma 0.5/0.5/0.25 m/s, length scales 200/200/50 m, airspeed 5 m/s - unless set)")
+
+
+class _OneLineError(Exception):
+    pass
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sweep", help="Monte-Carlo sweep of a scenario over parameter errors and wind seeds "
+                       "(vectorized batch simulator)")
+    p.add_argument("scenario", help="scenario file, e.g. configs/scenarios/paper_spiral.yaml (torque output)")
+    p.add_argument("--n", default="1000", help="runs per controller (default 1000)")
+    p.add_argument("--vary", default=DEFAULT_VARY, help=_HELP_VARY)
+    p.add_argument("--controller", default="smc,smc_do", help="comma-separated list of smc, smc_do "
+                   "(default smc,smc_do); every controller flies the same sampled runs")
+    p.add_argument("--seed", default="0", help="seed of the sampling (default 0): same seed, same runs")
+    p.add_argument("--geofence-m", default="1.0", help="a run stays within the geofence if its 3-D position "
+                   "error never exceeds this many metres (default 1.0)")
+    p.add_argument("--duration-s", default=None, help="override the scenario's duration (s)")
+    p.add_argument("--jobs", default=None, help="worker processes, one controller each (default: "
+                   "min(controllers, CPUs))")
+    p.add_argument("--json", metavar="PATH", help="write the summary and the per-run numbers as JSON")
+    p.add_argument("--plots", metavar="DIR", help="write a histogram PNG of the per-run metrics into DIR")
+    p.set_defaults(func=run)
+
+    def error(message: str) -> None:   # one line, exit 2 (argparse would print the usage too)
+        print(f"offboard sweep: {message}", file=sys.stderr)
+        sys.exit(2)
+    p.error = error  # type: ignore[method-assign]
+
+
+def _number(text: str, name: str, kind=float, lo: float | None = None, hi: float | None = None):
+    try:
+        v = kind(text)
+    except (TypeError, ValueError):
+        raise _OneLineError(f"{name}: {text!r} is not {'an integer' if kind is int else 'a number'}") from None
+    if isinstance(v, float) and not math.isfinite(v):
+        raise _OneLineError(f"{name}: {text!r} must be finite")
+    if (lo is not None and v < lo) or (hi is not None and v > hi):
+        raise _OneLineError(f"{name}: {text} is outside {lo:g}..{hi:g}")
+    return v
+
+
+def _parse(args: argparse.Namespace) -> dict:
+    laws = [c.strip() for c in args.controller.split(",") if c.strip()]
+    bad = [c for c in laws if c not in LAWS]
+    if bad or not laws:
+        raise _OneLineError(f"--controller: {','.join(bad) or args.controller!r} is not one of {', '.join(LAWS)}")
+    try:
+        spec = parse_vary(args.vary)
+    except ValueError as exc:
+        raise _OneLineError(str(exc)) from None
+    return {"laws": list(dict.fromkeys(laws)), "spec": spec,
+            "n": _number(args.n, "--n", int, 1, 1_000_000),
+            "seed": _number(args.seed, "--seed", int, 0, 2**63 - 1),
+            "geofence_m": _number(args.geofence_m, "--geofence-m", float, 0.0, 1e6),
+            "duration_s": None if args.duration_s is None else _number(args.duration_s, "--duration-s", float,
+                                                                       0.01, 3600.0),
+            "jobs": None if args.jobs is None else _number(args.jobs, "--jobs", int, 1, 64)}
+
+
+def _prepare(scenario, spec, duration_s):
+    sf = scenario.file
+    if sf.output != "torque":
+        raise _OneLineError(f"{scenario.path}: output: the sweep flies 'torque' output only (the batch simulator "
+                            f"does not vectorize the attitude inner loop), not {sf.output!r}")
+    if duration_s is not None:
+        sf = dataclasses.replace(sf, duration_s=duration_s)
+    if spec.wind_seed and not sf.disturbance.dryden.enabled:
+        dist = sf.disturbance
+        sf = dataclasses.replace(sf, disturbance=dataclasses.replace(
+            dist, dryden=dataclasses.replace(dist.dryden, enabled=True)))
+    return dataclasses.replace(scenario, file=sf)
+
+
+def _fly(scenario, law, params, progress):
+    from mock_autopilot.batch import run_batch   # the bundled vehicle, only when simulating
+    return run_batch(scenario, law, params, progress=progress).metrics()
+
+
+def _worker(scenario, law, params, queue) -> None:
+    try:
+        m = _fly(scenario, law, params, lambda done, total: queue.put(("progress", law, done / total)))
+        queue.put(("result", law, m))
+    except Exception as exc:   # reported by the parent as one line
+        queue.put(("error", law, f"{type(exc).__name__}: {exc}"))
+
+
+class _Progress:
+    def __init__(self, laws: list[str], n: int) -> None:
+        self.frac = {law: 0.0 for law in laws}
+        self.n = n
+        self.t0 = time.perf_counter()
+        self._last = 0.0
+
+    def update(self, law: str, frac: float, force: bool = False) -> None:
+        self.frac[law] = frac
+        now = time.perf_counter()
+        if not force and now - self._last < 0.2:
+            return
+        self._last = now
+        total = sum(self.frac.values()) / len(self.frac)
+        bar = "#" * int(30 * total)
+        parts = " ".join(f"{k} {100 * v:3.0f}%" for k, v in self.frac.items())
+        sys.stderr.write(f"\rsweep {self.n} runs [{bar:<30}] {parts}  {now - self.t0:5.1f} s")
+        sys.stderr.flush()
+
+    def done(self) -> None:
+        sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _run_all(scenario, laws, params, jobs: int, bar: _Progress) -> dict:
+    results = {}
+    if jobs <= 1 or len(laws) == 1:
+        for law in laws:
+            results[law] = _fly(scenario, law, params, lambda d, t, law=law: bar.update(law, d / t, d == t))
+        return results
+    import multiprocessing as mp
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
+    queue = ctx.Queue()
+    pending = list(laws)
+    running: dict[str, object] = {}
+    errors = []
+    while pending or running:
+        while pending and len(running) < jobs:
+            law = pending.pop(0)
+            proc = ctx.Process(target=_worker, args=(scenario, law, params, queue), daemon=True)
+            proc.start()
+            running[law] = proc
+        try:
+            kind, law, payload = queue.get(timeout=0.5)
+        except Exception:   # queue.Empty: check for a dead worker
+            for law, proc in list(running.items()):
+                if not proc.is_alive() and law not in results:
+                    errors.append(f"{law}: worker exited with code {proc.exitcode}")
+                    del running[law]
+            continue
+        if kind == "progress":
+            bar.update(law, payload)
+        elif kind == "result":
+            results[law] = payload
+            bar.update(law, 1.0, True)
+            running.pop(law).join()
+        else:
+            errors.append(f"{law}: {payload}")
+            running.pop(law).join()
+    if errors:
+        raise _OneLineError("; ".join(errors))
+    return {law: results[law] for law in laws}
+
+
+def _plot(per_law: dict, out_dir: str, geofence_m: float) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    titles = {"rmse_position_m": "RMSE 3-D position, whole run", "rmse_position_after_5s_m": "RMSE t >= 5 s",
+              "max_position_error_m": "max position error"}
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    for ax, key in zip(axes, METRICS):
+        vals = {law: m[key][np.isfinite(m[key]) & (m[key] > 0)] for law, m in per_law.items()}
+        allv = np.concatenate([v for v in vals.values() if v.size] or [np.array([1e-3, 1.0])])
+        bins = np.geomspace(allv.min() * 0.9, allv.max() * 1.1, 50)
+        for law, v in vals.items():
+            ax.hist(v, bins=bins, alpha=0.6, label=f"{law} (n={v.size})")
+        if key == "max_position_error_m":
+            ax.axvline(geofence_m, color="k", ls="--", lw=1, label=f"geofence {geofence_m:g} m")
+        ax.set_xscale("log")
+        ax.set_xlabel("m")
+        ax.set_ylabel("runs")
+        ax.set_title(titles[key])
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = out / "sweep_histograms.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        opts = _parse(args)
+        scenario = _prepare(load_scenario(args.scenario), opts["spec"], opts["duration_s"])
+    except _OneLineError as exc:
+        print(f"offboard sweep: {exc}", file=sys.stderr)
+        return 2
+    from mock_autopilot.batch import BatchParameters   # the bundled vehicle, only when simulating
+
+    laws, n = opts["laws"], opts["n"]
+    samples = sample(opts["spec"], n, opts["seed"], scenario.file.seed)
+    arrays = truth_and_model(samples, scenario.vehicle.mass_kg, scenario.vehicle.inertia_kg_m2,
+                             scenario.file.mismatch)
+    params = BatchParameters(**arrays)
+    jobs = opts["jobs"] or min(len(laws), os.cpu_count() or 1)
+    bar = _Progress(laws, n)
+    t0 = time.perf_counter()
+    try:
+        per_law = _run_all(scenario, laws, params, jobs, bar)
+    except (_OneLineError, ValueError) as exc:
+        bar.done()
+        print(f"offboard sweep: {exc}", file=sys.stderr)
+        return 2 if isinstance(exc, _OneLineError) else 1
+    except ConfigError:
+        bar.done()
+        raise
+    wall = time.perf_counter() - t0
+    bar.done()
+    summary = {law: aggregate(m, opts["geofence_m"]) for law, m in per_law.items()}
+    sf = scenario.file
+    print(f"sweep {args.scenario}: {n} runs x {len(laws)} controllers, {sf.duration_s:g} s each, vehicle "
+          f"{scenario.vehicle.name}, vary {args.vary}, seed {opts['seed']}, "
+          f"dryden {'on' if sf.disturbance.dryden.enabled else 'off'}; {wall:.1f} s wall "
+          f"({n * len(laws) * sf.duration_s / sf.physics_dt_s / wall:.3g} vehicle-steps/s, {jobs} process"
+          f"{'es' if jobs > 1 else ''})")
+    print(table(summary, opts["geofence_m"]))
+    if args.json:
+        doc = {"scenario": str(args.scenario), "vehicle": scenario.vehicle.name, "n": n, "seed": opts["seed"],
+               "vary": opts["spec"].describe(), "geofence_m": opts["geofence_m"], "duration_s": sf.duration_s,
+               "dryden": bool(sf.disturbance.dryden.enabled), "wall_time_s": round(wall, 3), "jobs": jobs,
+               "controllers": summary,
+               "runs": {"mass_error": samples.mass.tolist(), "inertia_error": samples.inertia.tolist(),
+                        "hover_thrust_error": samples.hover_thrust.tolist(), "seed": samples.seed.tolist(),
+                        **{law: {k: [None if not math.isfinite(x) else x for x in m[k].tolist()]
+                                 for k in METRICS} for law, m in per_law.items()}}}
+        path = Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(doc, indent=1) + "\n")
+    if args.plots:
+        print(f"plots: {_plot(per_law, args.plots, opts['geofence_m'])}")
+    return 0
