@@ -654,9 +654,10 @@ class FlightRunner:
 
     async def _heartbeats(self) -> None:
         while True:
-            self.link.send(mavlink.MAVLink_heartbeat_message(
-                mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                mavlink.MAV_STATE_ACTIVE, 3))
+            if self.link.connected:
+                self.link.send(mavlink.MAVLink_heartbeat_message(
+                    mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                    mavlink.MAV_STATE_ACTIVE, 3))
             await asyncio.sleep(1.0)
 
     def _on_signal(self, signum: int) -> None:

@@ -1,0 +1,175 @@
+"""Pure parts of the flight program: URLs, dialects, state assembly, limits, the plan, the tick, the log."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mav
+
+from offboard.commands.fly import prepare
+from offboard.flight import (LAND, PRESTREAM, TAKEOFF, TOUCHDOWN, TRACK, FlightCore, StateAssembler,
+                             check_limits, leg_speed)
+from offboard.flightlog import COLUMNS, FlightLog, read_log
+from offboard.frames import euler_to_quat
+from offboard.control.types import VehicleState
+from offboard.link.autopilots import PX4, ArduPilot, attitude_to_rates, detect, result_name
+from offboard.link.transport import Endpoint, LinkError, MavlinkLink, parse_url
+from offboard.settings import SafetySettings, load_mission
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_parse_url_mavsdk_forms():
+    assert parse_url("udpin://0.0.0.0:14540") == Endpoint("udpin", "0.0.0.0", 14540)
+    assert parse_url("udp://:14540") == Endpoint("udpin", "0.0.0.0", 14540)
+    assert parse_url("udpout://127.0.0.1:14580") == Endpoint("udpout", "127.0.0.1", 14580)
+    assert parse_url("serial:///dev/ttyACM0:921600") == Endpoint("serial", device="/dev/ttyACM0", baud=921600)
+    for bad in ("14540", "udpin://host:0", "udpout://:99999", "tcp://x:1", "serial:///dev/ttyACM0"):
+        with pytest.raises(LinkError):
+            parse_url(bad)
+
+
+def test_px4_and_ardupilot_modes():
+    px4 = PX4()
+    assert px4.mode_name(6 << 16) == "OFFBOARD" and px4.in_offboard(6 << 16)
+    assert px4.mode_name((4 << 16) | (3 << 24)) == "AUTO.LOITER" and not px4.in_offboard((4 << 16) | (3 << 24))
+    assert px4.set_offboard().params[:3] == (1.0, 6.0, 0.0)
+    assert px4.set_land().params[:3] == (1.0, 4.0, 6.0)
+    ap = ArduPilot()
+    assert ap.in_offboard(4) and ap.in_offboard(20) and not ap.in_offboard(9)
+    assert ap.set_offboard().params[:2] == (1.0, 4.0) and ap.mode_name(9) == "LAND"
+    assert result_name(mav.MAV_RESULT_TEMPORARILY_REJECTED) == "TEMPORARILY_REJECTED"
+    hb = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0, 0, 3)
+    assert isinstance(detect(hb), PX4)
+    hb.autopilot = mav.MAV_AUTOPILOT_ARDUPILOTMEGA
+    assert isinstance(detect(hb), ArduPilot)
+    hb.type = mav.MAV_TYPE_GCS
+    assert detect(hb) is None
+
+
+def test_setpoint_encoding_echoes_sample_time():
+    px4 = PX4()
+    m = px4.attitude_setpoint(1234, (1, 1), np.array([1.0, 0, 0, 0]), 1.7)
+    assert m.time_boot_ms == 1234 and m.type_mask == 7 and m.thrust == 1.0    # clipped to 0..1
+    t = px4.torque_setpoint(1234, (1, 1), np.array([2.0, -0.5, 0.1]), 0.5)
+    assert t.time_usec // 1000 == 1234 and t.controls[:4] == [1.0, -0.5, 0.1, 0.5]
+
+
+def test_attitude_to_rates():
+    q = euler_to_quat(0.0, 0.0, 0.0)
+    assert np.allclose(attitude_to_rates(q, q, np.ones(3)), 0.0)
+    r = attitude_to_rates(q, euler_to_quat(0.1, 0.0, 0.0), np.array([6.5, 6.5, 2.8]))
+    assert r[0] == pytest.approx(0.65, rel=1e-2) and abs(r[1]) < 1e-9
+
+
+def test_state_assembler_pairs_by_time():
+    sa = StateAssembler()
+    assert sa.position(10, (0, 0, 0), (0, 0, 0)) is None                 # no attitude yet
+    sa.attitude(10, (1, 0, 0, 0), (0.1, 0, 0))
+    st = sa.position(10, (1, 2, -3), (0, 0, 0))
+    assert st.t_s == pytest.approx(0.010) and st.position_ned_m[2] == -3
+    assert sa.position(200, (1, 2, -3), (0, 0, 0)) is None               # attitude 190 ms old
+    assert sa.position(10, (math.nan, 0, 0), (0, 0, 0)) is None
+    sa.attitude(20, (math.nan, 0, 0, 0), (0, 0, 0))                       # ignored
+    assert sa.position(20, (0, 0, 0), (0, 0, 0)) is not None
+
+
+def _state(p, q=(1.0, 0, 0, 0), v=(0, 0, 0), t=0.0):
+    return VehicleState(t, np.array(p, float), np.array(v, float), np.array(q, float), np.zeros(3))
+
+
+def test_check_limits():
+    sf = SafetySettings(geofence_radius_m=5.0, geofence_max_altitude_m=4.0, min_altitude_m=0.5,
+                        tilt_limit_deg=30.0)
+    home = np.zeros(3)
+    assert check_limits(_state([1, 1, -1]), home, sf, TRACK) is None
+    assert "geofence" in check_limits(_state([6, 0, -1]), home, sf, TRACK)
+    assert "geofence" in check_limits(_state([0, 0, -5]), home, sf, TRACK)
+    assert "tilt" in check_limits(_state([0, 0, -1], euler_to_quat(0.6, 0, 0)), home, sf, TRACK)
+    assert "minimum" in check_limits(_state([0, 0, -0.2]), home, sf, TRACK)
+    assert check_limits(_state([0, 0, -0.2]), home, sf, TAKEOFF) is None  # climbing through it is fine
+
+
+def test_leg_speed_limits_acceleration():
+    assert leg_speed(np.zeros(3), np.array([0, 0, -10.0]), 1.0, 10.0) == pytest.approx(1.0)
+    v = leg_speed(np.zeros(3), np.array([0, 0, -1.0]), 1.0, 1.5)
+    t = 1.0 / v
+    assert 10 / math.sqrt(3) * 1.0 / t ** 2 == pytest.approx(1.5)
+
+
+@pytest.fixture
+def core():
+    mission = load_mission(ROOT / "configs" / "missions" / "spiral.yaml")
+    ctrl, traj, hover = prepare(mission)
+    from offboard.flight import FlightPlan
+    plan = FlightPlan(traj, mission.file.duration_s, mission.file.takeoff, mission.file.landing)
+    return FlightCore(mission, ctrl, plan, PX4(), (1, 1), hover)
+
+
+def test_plan_takeoff_is_smooth_from_home_to_start(core):
+    plan = core.plan
+    plan.start_takeoff(np.array([0.5, 0.5, 0.0]), 0.3)
+    r0 = plan.takeoff_reference(0.0)
+    assert np.allclose(r0.position_ned_m, [0.5, 0.5, 0.0]) and r0.yaw_rad == pytest.approx(0.3)
+    start = plan.track_reference(0.0)
+    r1 = plan.takeoff_reference(plan.takeoff_s)
+    assert np.allclose(r1.position_ned_m, start.position_ned_m) and np.allclose(r1.velocity_ned_m_s, 0)
+    acc = max(np.linalg.norm(plan.takeoff_reference(t).acceleration_ned_m_s2)
+              for t in np.arange(0, plan.takeoff_s, 0.01))
+    assert acc <= core.ms.takeoff.max_acceleration_m_s2 * 1.01
+    # the trajectory is relative to the take-off point
+    assert start.position_ned_m[2] == pytest.approx(-1.0) and start.position_ned_m[0] == pytest.approx(2.5)
+
+
+def test_core_phases_follow_autopilot_time(core):
+    core.enter(PRESTREAM, 0.0)
+    res = core.tick(_state([0, 0, 0]))
+    assert res.message.thrust == 0.0 and res.out is None                   # idle pre-stream answer
+    core.plan.start_takeoff(np.zeros(3), 0.0)
+    core.enter(TAKEOFF, 1.0)
+    assert core.tick(_state([0, 0, 0], t=1.01)).out is not None
+    # at the end of the take-off time the tick moves to tracking, then to landing after duration_s
+    t_track = 1.0 + core.plan.takeoff_s
+    ref_start = core.plan.track_reference(0.0).position_ned_m
+    res = core.tick(_state(ref_start, t=t_track))
+    assert res.phase_done == TAKEOFF and core.phase == TRACK and core.t_track == 0.0
+    res = core.tick(_state(ref_start, t=t_track + core.ms.duration_s))
+    assert res.phase_done == TRACK and core.phase == LAND
+    # on the ground (the autopilot's land detector) -> touchdown, idle thrust
+    core.landed_state = mav.MAV_LANDED_STATE_ON_GROUND
+    res = core.tick(_state([2.5, 0, 0], t=t_track + core.ms.duration_s + 1.0))
+    assert res.phase_done == LAND and core.phase == TOUCHDOWN and res.message.thrust == 0.0
+
+
+def test_flight_log_survives_a_cut_row(tmp_path):
+    log = FlightLog(tmp_path / "f.csv")
+    row = [0.0] * len(COLUMNS)
+    row[COLUMNS.index("phase")] = "track"
+    for _ in range(3):
+        log.write(row)
+    log.close()
+    with open(tmp_path / "f.csv", "a") as f:
+        f.write("1.0,2.0,3")                    # a row cut by SIGKILL
+    cols, phases, cut = read_log(tmp_path / "f.csv")
+    assert cut == 1 and phases == ["track"] * 3 and len(cols["x_m"]) == 3
+
+
+def test_link_counts_bad_and_foreign_packets():
+    got = []
+    link = MavlinkLink(parse_url("udpout://127.0.0.1:9"), lambda m, t: got.append(m))
+    sender = mav.MAVLink(None, 1, 1)
+    good = mav.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3).pack(sender)
+    link._datagram(good, ("127.0.0.1", 9), 0)
+    link._datagram(good[:-3], ("127.0.0.1", 9), 0)                        # truncated
+    bad_crc = bytearray(good)
+    bad_crc[-1] ^= 0xFF
+    link._datagram(bytes(bad_crc), ("127.0.0.1", 9), 0)
+    link._datagram(b"\x00garbage" * 5, ("127.0.0.1", 9), 0)
+    link._datagram(good, ("127.0.0.1", 9), 0)                             # the parser recovered
+    link.lock_peer(7, 1)
+    link._datagram(good, ("127.0.0.1", 9), 0)                             # system 1 is not our peer now
+    st = link.stats
+    assert len(got) == 2 and st.rx_messages == 2 and st.rx_foreign == 1
+    assert st.rx_bad >= 3 and st.rx_datagrams == 6
