@@ -41,6 +41,11 @@ class Peer(asyncio.DatagramProtocol):
 
     def connection_made(self, transport) -> None:
         self.transport = transport
+        sock = transport.get_extra_info("socket")
+        try:   # the mock may burst faster than a peer sharing its event loop reads (one datagram per wake-up)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 * 1024 * 1024)
+        except OSError:
+            pass
 
     def datagram_received(self, data, addr) -> None:
         for m in self.mav.parse_buffer(data) or ():

@@ -33,6 +33,10 @@ class Flyer:
         if k == 0:
             p.send(p.mav.command_long_encode(1, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                              mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10000, 0, 0, 0, 0, 0))
+            for msg_id in (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                           mav.MAVLINK_MSG_ID_DEBUG_VECT):       # not read here: keep the socket calm
+                p.send(p.mav.command_long_encode(1, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, -1,
+                                                 0, 0, 0, 0, 0))
             for msg in self.setup:
                 p.send(msg)
         if k == 10:
@@ -50,7 +54,7 @@ class Flyer:
 
 async def _fly_and_lose(setup_params: dict) -> tuple[MockAutopilot, Peer, Flyer]:
     mock = MockAutopilot(MockOptions(bind=("127.0.0.1", 0), remote=None, lockstep=True, lockstep_grace_s=0.05,
-                                     lockstep_idle_speed=6.0))
+                                     lockstep_idle_speed=4.0))
     await mock.start()
     peer = await Peer.open(mock.address)
     setup = []

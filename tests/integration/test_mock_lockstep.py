@@ -138,7 +138,10 @@ async def test_lockstep_free_runs_without_answers_and_recovers():
         assert abs(ev[0] - t_stop / 1000.0 - 1.0) <= 0.1
         # answering again brings it back into lockstep
         lp.stop_at = None
-        await asyncio.sleep(0.3)
+        for _ in range(100):
+            if not mock.gate.free_running:
+                break
+            await asyncio.sleep(0.05)
         assert not mock.gate.free_running
         t0 = mock.t_us
         await asyncio.sleep(0.2)
