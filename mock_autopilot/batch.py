@@ -113,10 +113,14 @@ class BatchDryden:
         self._rngs = [np.random.default_rng(int(s)) for s in seeds]
         self.n = n = len(self._rngs)
         self._chunk = int(chunk)
-        self._noise = np.empty((self._chunk, 3, n))
+        self._noise = np.empty((n, self._chunk, 3))   # per vehicle its own contiguous stretch of its stream
         self._ni = self._chunk
         self._x0 = np.zeros(n)
-        self._y = np.zeros((2, 2, n))   # [axis east/down][stage]
+        self._y1 = np.zeros((2, n))     # first stage, east and down
+        self._y2 = np.zeros((2, n))     # second stage
+        self._a12 = np.array(self._a[1:])[:, None]
+        self._b12 = 1.0 - self._a12
+        self._k12 = np.array(self._k[1:])[:, None]
         self._steps = 0
         self._t_s = 0.0
         self.value = np.zeros((3, n))
@@ -125,21 +129,25 @@ class BatchDryden:
         """Advance one dt_s; the turbulence velocity (3, N) (m/s, NED)."""
         if self._ni >= self._chunk:
             for i, rng in enumerate(self._rngs):
-                self._noise[:, :, i] = rng.standard_normal((self._chunk, 3))
+                rng.standard_normal(out=self._noise[i])
             self._ni = 0
-        noise = self._noise[self._ni]
+        noise = self._noise[:, self._ni, :].T      # (3, N)
         self._ni += 1
         out = np.empty((3, self.n))
-        self._x0 = self._a[0] * self._x0 + self._g0 * noise[0]
-        out[0] = self._k[0] * self._x0
-        r3 = self._r3
-        for j in (1, 2):
-            a = self._a[j]
-            y = self._y[j - 1]
-            y1 = a * y[0] + (1.0 - a) * noise[j]
-            y2 = a * y[1] + (1.0 - a) * y[0]
-            y[0], y[1] = y1, y2
-            out[j] = self._k[j] * (r3 * y1 + (1.0 - r3) * y2)
+        self._x0 *= self._a[0]
+        self._x0 += self._g0 * noise[0]
+        np.multiply(self._k[0], self._x0, out=out[0])
+        # east and down together: y1' = a y1 + (1 - a) n; y2' = a y2 + (1 - a) y1; out = k (r3 y1 + (1 - r3) y2)
+        a, b, k, r3 = self._a12, self._b12, self._k12, self._r3
+        y1, y2 = self._y1, self._y2
+        y2 *= a
+        y2 += b * y1
+        y1 *= a
+        y1 += b * noise[1:]
+        o = out[1:]
+        np.multiply(r3, y1, out=o)
+        o += (1.0 - r3) * y2
+        o *= k
         self._steps += 1
         self._t_s = self._steps * self.dt_s
         self.value = out

@@ -26,6 +26,23 @@ _PITCH = np.array([0.5, -0.5, 0.5, -0.5])[:, None]
 _YAW = np.array([0.5, 0.5, -0.5, -0.5])[:, None]
 _THRUST = np.array([1.0, 1.0, 1.0, 1.0])[:, None]
 
+# R entries (row-major) as C + K (q_a q_b + S q_c q_d), indices into the 16 products q_i q_j (w, x, y, z = 0..3):
+# r00 = 1 - 2 (yy + zz), r01 = 2 (xy - wz), r02 = 2 (xz + wy), r10 = 2 (xy + wz), r11 = 1 - 2 (xx + zz), ...
+_R_A = np.array([10, 6, 7, 6, 5, 11, 7, 11, 5])
+_R_B = np.array([15, 3, 2, 3, 15, 1, 2, 1, 10])
+_R_SIGN = np.array([1.0, -1.0, 1.0, 1.0, 1.0, -1.0, -1.0, 1.0, 1.0])[:, None]
+_R_K = np.array([-2.0, 2.0, 2.0, 2.0, -2.0, 2.0, 2.0, 2.0, -2.0])[:, None]
+_R_C = np.array([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])[:, None]
+# rotor thrust -> torque signs: tau_x = ry (-t1 + t2 + t3 - t4), tau_y = rx (t1 - t2 + t3 - t4),
+# tau_z = km (t1 + t2 - t3 - t4)
+_TAU_SIGN = np.array([[-1.0, 1.0, 1.0, -1.0], [1.0, -1.0, 1.0, -1.0], [1.0, 1.0, -1.0, -1.0]])[:, :, None]
+_NEXT = np.array([1, 2, 0])
+_PREV = np.array([2, 0, 1])
+# Hamilton product q * e row by row in QuadrotorDynamics.step's term order: row i = sum_k sign[i, k] q_k e_(idx[i, k])
+_Q_SIGN = np.array([[1.0, -1.0, -1.0, -1.0], [1.0, 1.0, 1.0, -1.0], [1.0, -1.0, 1.0, 1.0],
+                    [1.0, 1.0, -1.0, 1.0]])[:, :, None]
+_Q_EV = np.array([0, 1, 2, 3, 1, 0, 3, 2, 2, 3, 0, 1, 3, 2, 1, 0])
+
 
 class BatchDynamics:
     """N rigid bodies driven by 4 normalized motor commands each (shape (4, N))."""
@@ -57,6 +74,21 @@ class BatchDynamics:
         self.acceleration = np.zeros((3, n))
         self.angular_acceleration = np.zeros((3, n))
         self.on_ground = np.zeros(n, dtype=bool)
+        j = self.inertia
+        self._dj = np.array([j[2] - j[1], j[0] - j[2], j[1] - j[0]])
+        self._geom = np.array([vehicle.rotor_y_m, vehicle.rotor_x_m, vehicle.yaw_moment_per_thrust_m],
+                              dtype=float)[:, None]
+        # scratch
+        self._qq = np.empty((4, 4, n))
+        self._r = np.empty((9, n))
+        self._fac = np.empty((4, n))
+        self._rising = np.empty((4, n), dtype=bool)
+        self._tmp4 = np.empty((4, n))
+        self._tau_terms = np.empty((3, 4, n))
+        self._ev = np.empty((4, n))
+        self._q_terms = np.empty((4, 4, n))
+        self._cmd = None
+        self._goal = None
 
     def reset(self, position_ned_m, yaw_rad: float, motor_thrust_n: np.ndarray) -> None:
         """At rest, level with heading yaw_rad, at position_ned_m (3,), rotors at motor_thrust_n ((N,) each)."""
@@ -78,16 +110,22 @@ class BatchDynamics:
             self.position[2, g] = self.ground_z_ned_m
             self.velocity[:, g] = 0.0
 
-    def rotation(self) -> tuple[np.ndarray, ...]:
-        """The 9 entries r00..r22 (each (N,)) of R (FRD -> NED) from the quaternions."""
-        qw, qx, qy, qz = self.quaternion
-        return (1.0 - 2.0 * (qy * qy + qz * qz), 2.0 * (qx * qy - qw * qz), 2.0 * (qx * qz + qw * qy),
-                2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qx * qx + qz * qz), 2.0 * (qy * qz - qw * qx),
-                2.0 * (qx * qz - qw * qy), 2.0 * (qy * qz + qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
+    def rotation(self) -> np.ndarray:
+        """R (FRD -> NED) of every vehicle, (3, 3, N), from the quaternions (as frames.quat_to_rotation)."""
+        q = self.quaternion
+        np.multiply(q[:, None, :], q[None, :, :], out=self._qq)       # q_i q_j, (4, 4, N)
+        qq = self._qq.reshape(16, self.n)
+        r = self._r
+        np.take(qq, _R_B, axis=0, out=r)
+        r *= _R_SIGN
+        r += np.take(qq, _R_A, axis=0)
+        r *= _R_K
+        r += _R_C
+        return r.reshape(3, 3, self.n)
 
     def step(self, dt_s: float, motor_cmd: np.ndarray, force_ext_ned_n, torque_ext_frd_n_m, wind_ned_m_s) -> None:
         """Advance dt_s with motor commands (4, N) in [0, 1], external force (N, NED) and torque (N m, FRD) and
-        wind (m/s, NED); each of the last three (3,) shared or (3, N) per vehicle."""
+        wind (m/s, NED); each of the last three (3, 1) shared or (3, N) per vehicle."""
         dt = float(dt_s)
         if dt <= 0.0:
             return
@@ -96,61 +134,52 @@ class BatchDynamics:
             self._lag_dt = dt
             self._up = _lag_factor(dt, v.motor_time_constant_up_s)
             self._down = _lag_factor(dt, v.motor_time_constant_down_s)
+        n = self.n
 
-        # motors: first-order lag to cmd * Tmax (NaN -> 0)
+        # motors: first-order lag to cmd * Tmax (NaN -> 0); the goal is cached while the same command array comes
+        if motor_cmd is not self._cmd:
+            goal = np.minimum(motor_cmd, 1.0)
+            goal *= self._tmax
+            goal[~(motor_cmd > 0.0)] = 0.0
+            self._cmd, self._goal = motor_cmd, goal
+        goal = self._goal
         th = self.motor_thrust
-        goal = np.minimum(motor_cmd, 1.0)
-        goal *= self._tmax
-        goal[~(motor_cmd > 0.0)] = 0.0
-        factor = np.where(goal > th, self._up, self._down)
-        goal -= th
-        goal *= factor
-        th += goal
-        t1, t2, t3, t4 = th
-        thrust = t1 + t2 + t3 + t4
-        v = self.vehicle
-        tau_x = v.rotor_y_m * (-t1 + t2 + t3 - t4)
-        tau_y = v.rotor_x_m * (t1 - t2 + t3 - t4)
-        tau_z = v.yaw_moment_per_thrust_m * (t1 + t2 - t3 - t4)
+        rising = np.greater(goal, th, out=self._rising)
+        fac = np.multiply(rising, self._up, out=self._fac)       # up where rising, else down (exact)
+        fac += np.multiply(~rising, self._down, out=self._tmp4)
+        step = np.subtract(goal, th, out=self._tmp4)
+        step *= fac
+        th += step
+        thrust = th.sum(axis=0)                                   # t1 + t2 + t3 + t4
+        tau = np.multiply(_TAU_SIGN, th[None, :, :], out=self._tau_terms).sum(axis=1)
+        tau *= self._geom                                         # ry (-t1 + t2 + t3 - t4), ...
 
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = self.rotation()
-
+        r = self.rotation()
         # body forces: thrust along -z plus linear drag of the air-relative velocity
         vel = self.velocity
-        air = vel - np.asarray(wind_ned_m_s, dtype=float).reshape(3, -1)
-        ax_, ay_, az_ = air
-        fb = np.empty((3, self.n))
-        fb[0] = r00 * ax_ + r10 * ay_ + r20 * az_
-        fb[1] = r01 * ax_ + r11 * ay_ + r21 * az_
-        fb[2] = r02 * ax_ + r12 * ay_ + r22 * az_
+        air = vel - wind_ned_m_s
+        fb = np.einsum("jin,jn->in", r, air)                      # R^T (v - wind)
         fb *= self._neg_drag
-        fbx, fby, fbz = fb
-        fbz -= thrust
-        fe = np.asarray(force_ext_ned_n, dtype=float).reshape(3, -1)
-        m = self.mass_kg
-        acc = np.empty((3, self.n))
-        acc[0] = r00 * fbx + r01 * fby + r02 * fbz + fe[0]
-        acc[1] = r10 * fbx + r11 * fby + r12 * fbz + fe[1]
-        acc[2] = r20 * fbx + r21 * fby + r22 * fbz + fe[2] + self._weight
-        acc /= m
+        fb[2] -= thrust
+        acc = np.einsum("ijn,jn->in", r, fb)                      # R f_body
+        acc += force_ext_ned_n
+        acc[2] += self._weight
+        acc /= self.mass_kg
 
         # Euler's equations: J w' = tau - w x J w
         w = self.rates
-        wx, wy, wz = w
-        jx, jy, jz = self.inertia
-        te = np.asarray(torque_ext_frd_n_m, dtype=float).reshape(3, -1)
-        k = self._neg_ang_drag * w
-        dw = np.empty((3, self.n))
-        dw[0] = tau_x + te[0] + k[0] - (jz - jy) * wy * wz
-        dw[1] = tau_y + te[1] + k[1] - (jx - jz) * wz * wx
-        dw[2] = tau_z + te[2] + k[2] - (jy - jx) * wx * wy
+        dw = np.add(tau, torque_ext_frd_n_m, out=tau)
+        dw += self._neg_ang_drag * w
+        gyro = np.take(w, _NEXT, axis=0)
+        gyro *= self._dj                                          # (jz - jy) wy wz, (jx - jz) wz wx, (jy - jx) wx wy
+        gyro *= np.take(w, _PREV, axis=0)
+        dw -= gyro
         dw /= self.inertia
 
-        ground = self.ground_z_ned_m
-        resting = self.on_ground & (acc[2] >= 0.0)
-
         # translation (exact for constant acceleration)
-        new_p = vel + 0.5 * acc * dt
+        new_p = acc * 0.5
+        new_p *= dt
+        new_p += vel
         new_p *= dt
         new_p += self.position
         new_v = acc * dt
@@ -159,35 +188,34 @@ class BatchDynamics:
         # rotation: rate update, then exact exponential map with the mid-step rate
         new_w = dw * dt
         new_w += w
-        h = w + new_w
+        ev = self._ev
+        h = ev[1:]
+        np.add(w, new_w, out=h)
         h *= 0.25
         h *= dt
-        hx, hy, hz = h
-        half = np.sqrt(hx * hx + hy * hy + hz * hz)
+        half = np.sqrt(np.einsum("in,in->n", h, h))
         small = half <= 1e-9
         if small.any():
             safe = np.where(small, 1.0, half)
-            s = np.where(small, 1.0 - half * half / 6.0, np.sin(safe) / safe)
-            ew = np.where(small, 1.0 - 0.5 * half * half, np.cos(half))
+            sfac = np.where(small, 1.0 - half * half / 6.0, np.sin(safe) / safe)
+            np.copyto(ev[0], np.where(small, 1.0 - 0.5 * half * half, np.cos(half)))
         else:
-            s = np.sin(half) / half
-            ew = np.cos(half)
-        h *= s
-        ex, ey, ez = h
-        qw, qx, qy, qz = self.quaternion
-        nq = np.empty((4, self.n))
-        nq[0] = qw * ew - qx * ex - qy * ey - qz * ez
-        nq[1] = qw * ex + qx * ew + qy * ez - qz * ey
-        nq[2] = qw * ey - qx * ez + qy * ew + qz * ex
-        nq[3] = qw * ez + qx * ey - qy * ex + qz * ew
-        nw_, nx_, ny_, nz_ = nq
-        nq *= 1.0 / np.sqrt(nw_ * nw_ + nx_ * nx_ + ny_ * ny_ + nz_ * nz_)
+            sfac = np.sin(half)
+            sfac /= half
+            np.cos(half, out=ev[0])
+        h *= sfac
+        # Hamilton product q * [ew, e], each row summed in the scalar code's order
+        terms = np.multiply(_Q_SIGN, self.quaternion[None, :, :], out=self._q_terms)
+        terms *= np.take(ev, _Q_EV, axis=0).reshape(4, 4, n)
+        nq = terms.sum(axis=1)
+        nq *= 1.0 / np.sqrt(np.einsum("in,in->n", nq, nq))
 
-        touch = (new_p[2] >= ground) & (new_v[2] >= 0.0)
-        if resting.any() or touch.any():
-            self._contact(dt, resting, touch, acc, dw, new_p, new_v, new_w, nq)
-        else:
-            self.on_ground[:] = False
+        resting = self.on_ground & (acc[2] >= 0.0) if self.on_ground.any() else None
+        touch = (new_p[2] >= self.ground_z_ned_m) & (new_v[2] >= 0.0)
+        if resting is not None or touch.any():
+            if resting is None:
+                resting = np.zeros(n, dtype=bool)
+            self._contact(dt, resting, touch & ~resting, acc, dw, new_p, new_v, new_w, nq)
         self.acceleration = acc
         self.angular_acceleration = dw
         self.position = new_p
