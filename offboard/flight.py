@@ -39,7 +39,7 @@ from .flightlog import COLUMNS, FlightLog
 from .frames import euler_rate_matrix, euler_to_quat, quat_to_euler
 from .link.autopilots import Autopilot, ArduPilot, AP_GUIDED, AP_GUIDED_NOGPS, GUID_OPTIONS_THRUST_BIT, \
     attitude_to_rates, detect, result_name
-from .link.transport import MavlinkLink, parse_url
+from .link.transport import LinkError, MavlinkLink, parse_url
 from .report import Series
 from .settings import Mission
 from .trajectory import Waypoints, min_jerk
@@ -808,7 +808,10 @@ class FlightRunner:
         tasks: list[asyncio.Task] = []
         code, message = EXIT_OK, "flight complete: landed and disarmed"
         try:
-            await self.link.open()
+            try:
+                await self.link.open()
+            except LinkError as exc:
+                raise FlightError(str(exc)) from None
             tasks.append(asyncio.ensure_future(self._heartbeats()))
             if self.install_signals:
                 for sig in (signal.SIGINT, signal.SIGTERM):

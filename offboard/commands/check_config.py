@@ -4,15 +4,15 @@ from __future__ import annotations
 import argparse
 
 from ..config import describe, load_file, load_yaml
-from ..settings import ControllerSettings, ScenarioFile, TrajectorySettings, VehicleSettings, load_controller, \
-    load_scenario, load_vehicle
+from ..settings import ControllerSettings, MissionSettings, ScenarioFile, TrajectorySettings, VehicleSettings, \
+    load_controller, load_mission, load_scenario, load_vehicle
 
 KINDS = {"scenario": load_scenario, "vehicle": load_vehicle, "controller": load_controller,
-         "trajectory": lambda path: load_file(TrajectorySettings, path)}
+         "trajectory": lambda path: load_file(TrajectorySettings, path), "mission": load_mission}
 FOLDERS = {"scenarios": "scenario", "vehicles": "vehicle", "controllers": "controller",
-           "trajectories": "trajectory"}
+           "trajectories": "trajectory", "missions": "mission"}
 REFERENCE = {"vehicle": VehicleSettings, "controller": ControllerSettings, "scenario": ScenarioFile,
-             "trajectory": TrajectorySettings}
+             "trajectory": TrajectorySettings, "mission": MissionSettings}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

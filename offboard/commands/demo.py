@@ -15,12 +15,13 @@ import tempfile
 import time
 from pathlib import Path
 
+from ..paths import bundled_config
 from ..build import build_controller, build_trajectory, check_feasible
 from ..flight import FlightRunner
 from ..report import metrics, plot, table
 from ..settings import Mission, MissionSettings, load_scenario
 
-DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "configs" / "scenarios" / "paper_spiral.yaml"
+DEFAULT_SCENARIO = bundled_config("scenarios/paper_spiral.yaml")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -92,7 +92,8 @@ def run(args: argparse.Namespace) -> int:
         if args.json:
             Path(args.json).parent.mkdir(parents=True, exist_ok=True)
             Path(args.json).write_text(json.dumps(m, indent=2) + "\n")
-    print(f"log: {result.log_path} ({result.rows} rows)")
+    if result.rows:
+        print(f"log: {result.log_path} ({result.rows} rows)")
     stream = sys.stdout if result.code == 0 else sys.stderr
     print(f"offboard: {result.message}", file=stream)
     return result.code
