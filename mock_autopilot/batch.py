@@ -64,6 +64,18 @@ class BatchParameters:
                    hover_thrust_scale=np.full(n, float(mm.hover_thrust_scale)),
                    seed=np.full(n, int(scenario.file.seed), dtype=np.int64))
 
+    def tiled(self, k: int) -> "BatchParameters":
+        """The N vehicles k times over (k N vehicles), e.g. to fly the same runs with k controllers at once."""
+        return BatchParameters(**{f: np.concatenate([getattr(self, f)] * k) for f in
+                                  ("mass_kg", "inertia_kg_m2", "mass_scale", "inertia_scale", "hover_thrust_scale",
+                                   "seed")})
+
+    def subset(self, index) -> "BatchParameters":
+        """The vehicles at index (slice or index array)."""
+        return BatchParameters(**{f: np.asarray(getattr(self, f))[index] for f in
+                                  ("mass_kg", "inertia_kg_m2", "mass_scale", "inertia_scale", "hover_thrust_scale",
+                                   "seed")})
+
     def vehicle_scenario(self, scenario: Scenario, i: int) -> Scenario:
         """The single-vehicle scenario equal to vehicle i (for `run_scenario`, e.g. to replay one sweep run)."""
         sf = scenario.file
@@ -75,11 +87,18 @@ class BatchParameters:
         return replace(scenario, vehicle=vehicle, file=replace(sf, seed=int(self.seed[i]), mismatch=mismatch))
 
 
-def build_batch_controller(vehicle: VehicleSettings, ctrl: ControllerSettings, law: str, output: str,
+def build_batch_controller(vehicle: VehicleSettings, ctrl: ControllerSettings, law, output: str,
                            params: BatchParameters) -> BatchSlidingModeController:
-    """`offboard.build.build_controller` for N vehicles: nominal model = truth times the parameter scales."""
-    if law not in LAWS:
-        raise ValueError(f"unknown controller {law!r} (choose from {', '.join(LAWS)})")
+    """`offboard.build.build_controller` for N vehicles: nominal model = truth times the parameter scales.
+    law: 'smc' | 'smc_do' for all, or a sequence of N of them (a mixed batch)."""
+    laws = [law] if isinstance(law, str) else list(law)
+    bad = sorted({x for x in laws if x not in LAWS})
+    if bad:
+        raise ValueError(f"unknown controller {bad[0]!r} (choose from {', '.join(LAWS)})")
+    if not isinstance(law, str) and len(laws) != params.n:
+        raise ValueError(f"law: {len(laws)} laws for {params.n} vehicles")
+    with_do = np.array([x == "smc_do" for x in laws]) if not isinstance(law, str) else np.full(params.n,
+                                                                                              law == "smc_do")
     mass = params.mass_kg * params.mass_scale
     inertia = np.asarray(params.inertia_kg_m2, dtype=float) * params.inertia_scale[:, None]
     gains = SlidingModeGains(ctrl.lambda_per_s, ctrl.k_switch, ctrl.boundary_layer, ctrl.kappa, ctrl.k_linear_per_s)
@@ -91,14 +110,14 @@ def build_batch_controller(vehicle: VehicleSettings, ctrl: ControllerSettings, l
                                vehicle.yaw_moment_per_thrust_m, math.radians(vehicle.tilt_max_deg), hover,
                                al.thrust_min_fraction, al.thrust_max_fraction)
     observer = None
-    if law == "smc_do":
+    if with_do.any():
         ob = ctrl.observer
         if ob.form != "auxiliary":
             raise ValueError(f"observer.form: the batch simulator has the 'auxiliary' form only, not {ob.form!r}")
         channels = (0, 1, 2, 3, 4, 5) if output == "torque" else (0, 1, 2)
         observer = BatchObserver(params.n, ob.gain_per_s, ob.d_max, channels)
-    return BatchSlidingModeController(mass, inertia, gains, allocator, observer,
-                                      "tanh" if law == "smc_do" else "sat", output, al.attitude_filter_rad_s)
+    return BatchSlidingModeController(mass, inertia, gains, allocator, observer, with_do, output,
+                                      al.attitude_filter_rad_s)
 
 
 # --- disturbances --------------------------------------------------------------------------------------------------
@@ -221,9 +240,10 @@ class BatchResult:
         return out
 
 
-def run_batch(scenario: Scenario, law: str, params: BatchParameters, output: str | None = None,
+def run_batch(scenario: Scenario, law, params: BatchParameters, output: str | None = None,
               record: bool = False, progress: Callable[[int, int], None] | None = None) -> BatchResult:
-    """Fly params.n vehicles of the scenario with controller `law` ('smc' | 'smc_do').
+    """Fly params.n vehicles of the scenario with controller `law` ('smc' | 'smc_do', or a sequence of N of them:
+    both laws in one batch, which amortizes numpy's per-call cost over more vehicles).
 
     The scenario's vehicle mass/inertia, mismatch and seed are replaced by params (see `BatchParameters`).
     progress(done_ticks, total_ticks) is called about every 1% of the run."""
@@ -276,5 +296,5 @@ def run_batch(scenario: Scenario, law: str, params: BatchParameters, output: str
             dyn.step(pdt, cmd, force, torque, wind)
         if progress is not None and ((k + 1) % every == 0 or k + 1 == n_ticks):
             progress(k + 1, n_ticks)
-    return BatchResult(controller=law, output=output, dt_s=sf.dt_s, t_s=t_arr, reference_ned_m=refs,
+    return BatchResult(controller=law if isinstance(law, str) else ",".join(dict.fromkeys(law)), output=output, dt_s=sf.dt_s, t_s=t_arr, reference_ned_m=refs,
                        error_norm_m=err, position_ned_m=pos_rec, d_hat=dh_rec)

@@ -5,7 +5,6 @@ import argparse
 import dataclasses
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -40,8 +39,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--geofence-m", default="1.0", help="a run stays within the geofence if its 3-D position "
                    "error never exceeds this many metres (default 1.0)")
     p.add_argument("--duration-s", default=None, help="override the scenario's duration (s)")
-    p.add_argument("--jobs", default=None, help="worker processes, one controller each (default: "
-                   "min(controllers, CPUs))")
+    p.add_argument("--jobs", default=None, help="worker processes sharing the runs (default 1: all controllers "
+                   "in one vectorized batch, which is the fastest on a loaded or single core; 2 helps on two "
+                   "idle cores)")
     p.add_argument("--json", metavar="PATH", help="write the summary and the per-run numbers as JSON")
     p.add_argument("--plots", metavar="DIR", help="write a histogram PNG of the per-run metrics into DIR")
     p.set_defaults(func=run)
@@ -96,36 +96,35 @@ def _prepare(scenario, spec, duration_s):
     return dataclasses.replace(scenario, file=sf)
 
 
-def _fly(scenario, law, params, progress):
+def _fly(scenario, laws, params, progress):
     from mock_autopilot.batch import run_batch   # the bundled vehicle, only when simulating
-    return run_batch(scenario, law, params, progress=progress).metrics()
+    return run_batch(scenario, laws, params, progress=progress).metrics()
 
 
-def _worker(scenario, law, params, queue) -> None:
+def _worker(scenario, laws, params, job, queue) -> None:
     try:
-        m = _fly(scenario, law, params, lambda done, total: queue.put(("progress", law, done / total)))
-        queue.put(("result", law, m))
+        m = _fly(scenario, laws, params, lambda done, total: queue.put(("progress", job, done / total)))
+        queue.put(("result", job, m))
     except Exception as exc:   # reported by the parent as one line
-        queue.put(("error", law, f"{type(exc).__name__}: {exc}"))
+        queue.put(("error", job, f"{type(exc).__name__}: {exc}"))
 
 
 class _Progress:
-    def __init__(self, laws: list[str], n: int) -> None:
-        self.frac = {law: 0.0 for law in laws}
-        self.n = n
+    def __init__(self, jobs: int, n: int, laws: list[str]) -> None:
+        self.frac = [0.0] * jobs
+        self.label = f"sweep {n} runs x {', '.join(laws)}"
         self.t0 = time.perf_counter()
         self._last = 0.0
 
-    def update(self, law: str, frac: float, force: bool = False) -> None:
-        self.frac[law] = frac
+    def update(self, job: int, frac: float, force: bool = False) -> None:
+        self.frac[job] = frac
         now = time.perf_counter()
-        if not force and now - self._last < 0.2:
+        if not force and now - self._last < 0.25:
             return
         self._last = now
-        total = sum(self.frac.values()) / len(self.frac)
+        total = sum(self.frac) / len(self.frac)
         bar = "#" * int(30 * total)
-        parts = " ".join(f"{k} {100 * v:3.0f}%" for k, v in self.frac.items())
-        sys.stderr.write(f"\rsweep {self.n} runs [{bar:<30}] {parts}  {now - self.t0:5.1f} s")
+        sys.stderr.write(f"\r{self.label} [{bar:<30}] {100 * total:3.0f}%  {now - self.t0:5.1f} s")
         sys.stderr.flush()
 
     def done(self) -> None:
@@ -133,44 +132,52 @@ class _Progress:
         sys.stderr.flush()
 
 
-def _run_all(scenario, laws, params, jobs: int, bar: _Progress) -> dict:
-    results = {}
-    if jobs <= 1 or len(laws) == 1:
-        for law in laws:
-            results[law] = _fly(scenario, law, params, lambda d, t, law=law: bar.update(law, d / t, d == t))
-        return results
+def _run_all(scenario, laws: list[str], params, jobs: int, bar: _Progress) -> dict:
+    """Every law on the same runs, as one mixed batch (or `jobs` worker processes with a share each);
+    returns per-law metric arrays (N,)."""
+    n = params.n
+    all_params = params.tiled(len(laws))
+    all_laws = [law for law in laws for _ in range(n)]
+    chunks = [c for c in np.array_split(np.arange(n * len(laws)), jobs) if c.size]
+    if len(chunks) == 1:
+        merged = _fly(scenario, all_laws, all_params, lambda d, t: bar.update(0, d / t, d == t))
+    else:
+        merged = _run_processes(scenario, all_laws, all_params, chunks, bar)
+    return {law: {k: v[i * n:(i + 1) * n] for k, v in merged.items()} for i, law in enumerate(laws)}
+
+
+def _run_processes(scenario, all_laws, all_params, chunks, bar: _Progress) -> dict:
     import multiprocessing as mp
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
     queue = ctx.Queue()
-    pending = list(laws)
-    running: dict[str, object] = {}
+    procs = []
+    for job, idx in enumerate(chunks):
+        proc = ctx.Process(target=_worker, args=(scenario, [all_laws[i] for i in idx], all_params.subset(idx), job,
+                                                 queue), daemon=True)
+        proc.start()
+        procs.append(proc)
+    results: dict[int, dict] = {}
     errors = []
-    while pending or running:
-        while pending and len(running) < jobs:
-            law = pending.pop(0)
-            proc = ctx.Process(target=_worker, args=(scenario, law, params, queue), daemon=True)
-            proc.start()
-            running[law] = proc
+    while len(results) + len(errors) < len(chunks):
         try:
-            kind, law, payload = queue.get(timeout=0.5)
+            kind, job, payload = queue.get(timeout=0.5)
         except Exception:   # queue.Empty: check for a dead worker
-            for law, proc in list(running.items()):
-                if not proc.is_alive() and law not in results:
-                    errors.append(f"{law}: worker exited with code {proc.exitcode}")
-                    del running[law]
+            dead = [j for j, p in enumerate(procs) if not p.is_alive() and j not in results]
+            if dead and queue.empty():
+                errors += [f"worker {j} exited with code {procs[j].exitcode}" for j in dead]
             continue
         if kind == "progress":
-            bar.update(law, payload)
+            bar.update(job, payload)
         elif kind == "result":
-            results[law] = payload
-            bar.update(law, 1.0, True)
-            running.pop(law).join()
+            results[job] = payload
+            bar.update(job, 1.0, True)
         else:
-            errors.append(f"{law}: {payload}")
-            running.pop(law).join()
+            errors.append(payload)
+    for p in procs:
+        p.join(timeout=5.0)
     if errors:
         raise _OneLineError("; ".join(errors))
-    return {law: results[law] for law in laws}
+    return {k: np.concatenate([results[j][k] for j in range(len(chunks))]) for k in results[0]}
 
 
 def _plot(per_law: dict, out_dir: str, geofence_m: float) -> Path:
@@ -217,8 +224,8 @@ def run(args: argparse.Namespace) -> int:
     arrays = truth_and_model(samples, scenario.vehicle.mass_kg, scenario.vehicle.inertia_kg_m2,
                              scenario.file.mismatch)
     params = BatchParameters(**arrays)
-    jobs = opts["jobs"] or min(len(laws), os.cpu_count() or 1)
-    bar = _Progress(laws, n)
+    jobs = opts["jobs"] or 1
+    bar = _Progress(jobs, n, laws)
     t0 = time.perf_counter()
     try:
         per_law = _run_all(scenario, laws, params, jobs, bar)

@@ -349,14 +349,24 @@ class BatchOutput:
 
 class BatchSlidingModeController:
     """SMC ('sat' switching, no observer) or SMC+DO ('tanh' + observer) for N vehicles; output 'torque' (the
-    unified 6-channel law) or 'attitude' (translational channels only)."""
+    unified 6-channel law) or 'attitude' (translational channels only).
+
+    Mixed batches: switching_mode may be a per-vehicle bool array (True = 'tanh'); then the observer's estimate
+    is used by the 'tanh' vehicles only (the others see d^ = 0, as SMC), so SMC and SMC+DO fly in one batch."""
 
     def __init__(self, mass_kg: np.ndarray, inertia_kg_m2: np.ndarray, gains: SlidingModeGains,
-                 allocator: BatchAllocator, observer: BatchObserver | None, switching_mode: str,
+                 allocator: BatchAllocator, observer: BatchObserver | None, switching_mode,
                  output: str = "torque", attitude_filter_rad_s: float = 30.0) -> None:
         if output not in ("torque", "attitude"):
             raise ValueError(f"unknown output {output!r}")
-        if switching_mode not in ("sat", "tanh"):
+        self._tanh_mask = None
+        if not isinstance(switching_mode, str):
+            self._tanh_mask = np.asarray(switching_mode, dtype=bool)
+            if self._tanh_mask.all() or not self._tanh_mask.any():
+                switching_mode, self._tanh_mask = ("tanh" if self._tanh_mask.all() else "sat"), None
+            else:
+                switching_mode = "mixed"
+        if switching_mode not in ("sat", "tanh", "mixed"):
             raise ValueError(f"unknown switching mode {switching_mode!r}")
         self.mass_kg = np.asarray(mass_kg, dtype=float)
         self.n = self.mass_kg.shape[0]
@@ -378,8 +388,10 @@ class BatchSlidingModeController:
         s = e_dot + lam * e
         if self.switching_mode == "sat":
             sw = np.clip(s / self._phi[sl], -1.0, 1.0)
-        else:
+        elif self.switching_mode == "tanh":
             sw = np.tanh(self._kappa[sl] * s)
+        else:
+            sw = np.where(self._tanh_mask, np.tanh(self._kappa[sl] * s), np.clip(s / self._phi[sl], -1.0, 1.0))
         acc = qd_ddot - lam * e_dot - self._kl[sl] * s - self._ks[sl] * sw
         return acc, s
 
@@ -411,6 +423,8 @@ class BatchSlidingModeController:
             h[2] = -self.gravity_z
             h[3:] = rot.m_dot_qd - rot.c_qd
             d_hat = self.observer.update(t_s, finite, mom, h).copy()
+            if self._tanh_mask is not None:
+                d_hat *= self._tanh_mask   # SMC vehicles of a mixed batch fly without the estimate
 
         # translational channels
         e_p = position_ned_m - ref.position_ned_m[:, None]

@@ -76,3 +76,17 @@ def test_parameters_validate_shapes(scenario):
         dataclasses.replace(p, inertia_kg_m2=np.ones((3, 3)))
     with pytest.raises(ValueError, match="output"):
         run_batch(scenario, "smc", p, output="attitude")
+
+
+def test_mixed_batch_equals_single_law_batches(scenario, params):
+    both = params.tiled(2)
+    mixed = run_batch(scenario, ["smc"] * 3 + ["smc_do"] * 3, both, record=True)
+    for k, law in enumerate(("smc", "smc_do")):
+        alone = run_batch(scenario, law, params, record=True)
+        np.testing.assert_array_equal(mixed.position_ned_m[:, 3 * k:3 * k + 3], alone.position_ned_m)
+        if law == "smc_do":
+            np.testing.assert_array_equal(mixed.d_hat[:, 3:], alone.d_hat)
+        else:
+            assert not mixed.d_hat[:, :3].any()
+    with pytest.raises(ValueError, match="laws for"):
+        run_batch(scenario, ["smc"] * 2, params)
