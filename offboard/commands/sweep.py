@@ -16,7 +16,7 @@ from ..config import ConfigError
 from ..settings import load_scenario
 from ..sweep import DEFAULT_VARY, METRICS, aggregate, parse_vary, sample, table, truth_and_model
 
-_HELP_VARY = (f"what to vary, comma-separated (default {DEFAULT_VARY}): mass=+-P%% (true mass; the controller keeps "
+_HELP_VARY = (f"what to vary, comma-separated (default {DEFAULT_VARY.replace('%', '%%')}): mass=+-P%% (true mass; the controller keeps "
               "the vehicle file's), inertia=+-P%% (true inertia, all axes), hover_thrust=+-P%% (the controller's "
               "hover-thrust belief), wind_seed (each run its own Dryden turbulence seed; if the scenario has "
               "Dryden turbulence off, this turns it on with the scenario's dryden settings - the defaults "
@@ -60,7 +60,7 @@ def _number(text: str, name: str, kind=float, lo: float | None = None, hi: float
     if isinstance(v, float) and not math.isfinite(v):
         raise _OneLineError(f"{name}: {text!r} must be finite")
     if (lo is not None and v < lo) or (hi is not None and v > hi):
-        raise _OneLineError(f"{name}: {text} is outside {lo:g}..{hi:g}")
+        raise _OneLineError(f"{name}: {text} is outside {lo}..{hi}")
     return v
 
 
@@ -184,6 +184,7 @@ def _plot(per_law: dict, out_dir: str, geofence_m: float) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -199,6 +200,7 @@ def _plot(per_law: dict, out_dir: str, geofence_m: float) -> Path:
         if key == "max_position_error_m":
             ax.axvline(geofence_m, color="k", ls="--", lw=1, label=f"geofence {geofence_m:g} m")
         ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("m")
         ax.set_ylabel("runs")
         ax.set_title(titles[key])

@@ -73,6 +73,15 @@ def test_bad_arguments_one_line_exit_2(capsys, argv, word):
     assert word in err and "\n" not in err
 
 
+def test_help_mentions_defaults(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["sweep", "--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert DEFAULT_VARY in out.replace("\n", " ").replace("  ", " ") or "hover_thrust=+-10%" in out
+    assert "Dryden" in out and "--geofence-m" in out
+
+
 def test_missing_scenario_one_line(capsys, tmp_path):
     assert main(["sweep", str(tmp_path / "nope.yaml"), "--n", "2"]) == 2
     err = capsys.readouterr().err.strip()
