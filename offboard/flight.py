@@ -218,6 +218,7 @@ class FlightCore:
         self.phase = CONNECT
         self.phase_t0: float = 0.0
         self.prestream_t0: Optional[float] = None
+        self.prestream_done = False
         self.t_track = math.nan
         self.on_ground = True
         self.landed_state = 0
@@ -252,7 +253,11 @@ class FlightCore:
         if ph not in STREAMING:
             return TickResult()
         if ph in (PRESTREAM, TOUCHDOWN):
-            return self.idle_setpoint(state)
+            res = self.idle_setpoint(state)
+            if ph == PRESTREAM and not self.prestream_done and t - self.prestream_t0 >= self.ms.timeouts.prestream_s:
+                self.prestream_done = True
+                res.phase_done = PRESTREAM
+            return res
         tau = t - self.phase_t0
         done = None
         if ph == TAKEOFF:
@@ -713,16 +718,12 @@ class FlightRunner:
         core.enter(PRESTREAM, t_now)
         if isinstance(ap, ArduPilot):
             await self._ardupilot_guid_options()
-        # pre-stream >= prestream_s of autopilot time (and wall time, for a real autopilot)
-        t_wall = time.monotonic()
-        while True:
-            await asyncio.sleep(0.02)
-            st = self.last_state
-            if st.t_s - core.prestream_t0 >= ms.timeouts.prestream_s and \
-                    time.monotonic() - t_wall >= min(ms.timeouts.prestream_s, 0.2):
-                break
-            if time.monotonic() - t_wall > ms.timeouts.prestream_s + ms.timeouts.telemetry_s + 5:
-                raise FlightError("pre-stream: the autopilot's clock does not advance")
+        # pre-stream >= prestream_s of autopilot time, ended by the tick (not by a wall-clock poll)
+        prestreamed = self._phase_event(PRESTREAM)
+        try:
+            await asyncio.wait_for(prestreamed, ms.timeouts.prestream_s + ms.timeouts.telemetry_s + 5.0)
+        except asyncio.TimeoutError:
+            raise FlightError("pre-stream: the autopilot's clock does not advance") from None
         self.say(f"offboard: streaming setpoints; switching to {ap.offboard_mode_name}")
         await self.command(ap.set_offboard(), f"switching to {ap.offboard_mode_name}")
         await self.wait_heartbeat(lambda m: ap.in_offboard(m.custom_mode), f"switching to {ap.offboard_mode_name}",
