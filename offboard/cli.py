@@ -14,10 +14,17 @@ from .config import ConfigError
 COMMANDS = ("sim", "check_config", "fly", "demo", "report", "sweep")
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse that reports a usage mistake in one line (and exit code 2) instead of usage + error."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: {message} (see {self.prog.split()[0]} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="offboard", description="SMC + disturbance-observer offboard control "
+    parser = OneLineParser(prog="offboard", description="SMC + disturbance-observer offboard control "
                                      "for PX4 / ArduPilot multicopters")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     for name in COMMANDS:
         try:
             module = importlib.import_module(f".commands.{name}", __package__)

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from ..build import LAWS
+from ..config import ConfigError
 from ..report import metrics, plot, table
 from ..settings import load_scenario
 
@@ -27,7 +28,7 @@ def parse_controllers(text: str) -> list[str]:
     laws = [c.strip() for c in text.split(",") if c.strip()]
     bad = [c for c in laws if c not in LAWS]
     if bad or not laws:
-        raise SystemExit(f"offboard: --controller: {','.join(bad) or text!r} is not one of {', '.join(LAWS)}")
+        raise ConfigError(f"--controller: {','.join(bad) or repr(text)} is not one of {', '.join(LAWS)}")
     return laws
 
 

@@ -1,0 +1,65 @@
+"""Run every benchmark and gather their JSON into bench/results.json with the machine's description.
+
+    python bench/run_all.py [--quick]
+
+Each bench script runs in its own process (so one's load does not skew another) and writes its own
+bench/results_*.json; this collects them. Numbers depend on the machine and its load: never gated in CI.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+BENCHES = [
+    ("controller", ["bench_controller.py"], ["--ticks", "2000"]),
+    ("physics", ["bench_physics.py"], []),
+    ("batch", ["bench_batch.py"], []),
+    ("mock", ["bench_mock.py"], []),
+    ("loop_latency", ["bench_loop_latency.py"], ["--duration-s", "15"]),
+]
+
+
+def machine() -> dict:
+    info = {"python": platform.python_version(), "implementation": platform.python_implementation(),
+            "system": platform.platform(), "machine": platform.machine(), "cpus": os.cpu_count()}
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                info["cpu"] = line.split(":", 1)[1].strip()
+                break
+        info["load_average_at_start"] = os.getloadavg()
+    except OSError:
+        pass
+    return info
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="shorter runs (smoke test of the scripts)")
+    args = ap.parse_args()
+    doc = {"machine": machine(), "started_unix_s": time.time(), "results": {}}
+    failed = []
+    for name, script, extra in BENCHES:
+        cmd = [sys.executable, str(HERE / script[0]), *([] if args.quick else extra)]
+        print(f"== {name}: {' '.join(cmd[1:])}", flush=True)
+        p = subprocess.run(cmd, cwd=HERE.parent)
+        result_file = HERE / f"results_{name if name != 'loop_latency' else 'loop'}.json"
+        if p.returncode != 0 or not result_file.exists():
+            failed.append(name)
+            continue
+        doc["results"][name] = json.loads(result_file.read_text())
+    out = HERE / "results.json"
+    out.write_text(json.dumps(doc, indent=2) + "\n")
+    print(f"wrote {out}" + (f"; failed: {', '.join(failed)}" if failed else ""))
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
