@@ -39,7 +39,7 @@ def guess_kind(path: str) -> str:
 def run(args: argparse.Namespace) -> int:
     if args.reference:
         for kind, cls in REFERENCE.items():
-            print(f"\n## {kind}\n\n| key | default | allowed | meaning |\n|---|---|---|---|")
+            print(f"\n### {kind}\n\n| key | default | allowed | meaning |\n|---|---|---|---|")
             for key, default, rng, desc in describe(cls):
                 print(f"| `{key}` | {default} | {rng} | {desc} |")
         return 0

@@ -81,7 +81,17 @@ def test_missing_and_malformed_files(tmp_path):
 
 
 def test_check_config_accepts_the_shipped_files():
-    files = [str(p) for p in sorted((ROOT / "configs").glob("*/*.yaml")) if "missions" not in str(p)]
+    files = [str(p) for p in sorted((ROOT / "configs").glob("*/*.yaml"))]
     p = subprocess.run([sys.executable, "-m", "offboard", "check-config", *files], capture_output=True, text=True,
                        cwd=ROOT, timeout=60)
     assert p.returncode == 0, p.stderr
+
+
+def test_readme_config_reference_lists_every_key():
+    """The README's config reference is generated from the schemas; it must not fall behind them."""
+    from offboard.commands.check_config import REFERENCE
+    from offboard.config import describe
+    readme = (ROOT / "README.md").read_text()
+    missing = [f"{kind}: {key}" for kind, cls in REFERENCE.items() for key, *_ in describe(cls)
+               if f"`{key}`" not in readme]
+    assert not missing, f"regenerate with `offboard check-config --reference`: {missing[:10]}"
