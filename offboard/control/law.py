@@ -124,7 +124,7 @@ class SlidingModeController:
         self._t_prev = t_s
         model, alloc = self.model, self.allocator
         q, q_dot = _generalized(state)
-        terms = model.terms(q, q_dot)
+        terms = model.terms(q, q_dot) if self.output == "torque" else model.translational_terms(q, q_dot)
         d = (0.0,) * 6
         if self.observer is not None:
             d = self.observer.update(t_s, q, q_dot, state.acceleration_ned_m_s2, terms)

@@ -87,6 +87,15 @@ class UnifiedModel:
                           (m * q_dot[0], m * q_dot[1], m * q_dot[2]) + p_eta,
                           (0.0, 0.0, self.weight_n) + h_eta)
 
+    def translational_terms(self, q: Sequence[float], q_dot: Sequence[float]) -> ModelTerms:
+        """`terms` for a controller that runs the translational channels only (attitude output): the rotational
+        entries are zero, only cos/sin of roll and pitch are real."""
+        z3 = (0.0, 0.0, 0.0)
+        m = self.mass_kg
+        return ModelTerms(math.cos(q[3]), math.sin(q[3]), math.cos(q[4]), math.sin(q[4]), z3, z3, z3, z3,
+                          (m * q_dot[0], m * q_dot[1], m * q_dot[2], 0.0, 0.0, 0.0),
+                          (0.0, 0.0, self.weight_n, 0.0, 0.0, 0.0))
+
     @staticmethod
     def wt_mul(cr: float, sr: float, cp: float, sp: float, x: float, y: float, z: float) -> Vec3:
         """W(eta)^T v: body torque -> generalized (Euler) torque."""
