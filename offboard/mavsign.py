@@ -17,7 +17,11 @@ What this module adds (`Signing.configure(mav)`, a minimal wrap of the instance'
   far-future timestamp would make every later genuine packet of that stream a "replay"; the wrap restores the
   stream's previous timestamp when the signature is bad;
 - the initial outgoing timestamp max(clock, persisted + 1) from a state file next to the key (`KEY.timestamp`),
-  written by `save()`, so a restart is never a replay even if the clock went backwards.
+  written by `save()`, so a restart is never a replay even if the clock went backwards; the file also keeps the
+  last timestamp seen per incoming stream, so after a restart a packet captured before it is still a replay
+  (pymavlink alone would accept captures up to one minute old from a stream it has not seen yet).
+
+State file: first line our timestamp; then one line "LINK_ID SYSID COMPID TIMESTAMP" per incoming stream.
 
 Key file: 32 bytes as 64 hex characters (trailing whitespace allowed), not accessible by group or others.
 
@@ -104,13 +108,31 @@ def read_state(path: Union[str, Path]) -> Optional[int]:
     return v if 0 <= v < 1 << 48 else None
 
 
-def write_state(path: Union[str, Path], timestamp: int) -> None:
-    """Atomically write the timestamp (mode 0600)."""
+def read_streams(path: Union[str, Path]) -> dict:
+    """Persisted incoming streams {(link_id, sysid, compid): timestamp}; malformed lines are skipped."""
+    out = {}
+    try:
+        lines = Path(path).read_text().splitlines()[1:]
+    except OSError:
+        return out
+    for line in lines:
+        try:
+            link, sysid, compid, ts = (int(v) for v in line.split())
+        except ValueError:
+            continue
+        if 0 <= link < 256 and 0 <= sysid < 256 and 0 <= compid < 256 and 0 <= ts < 1 << 48:
+            out[(link, sysid, compid)] = ts
+    return out
+
+
+def write_state(path: Union[str, Path], timestamp: int, streams: Optional[dict] = None) -> None:
+    """Atomically write the timestamp and the incoming streams' last timestamps (mode 0600)."""
     p = Path(path)
     tmp = p.with_name(p.name + ".tmp")
+    lines = [f"{int(timestamp)}"] + [f"{k[0]} {k[1]} {k[2]} {int(v)}" for k, v in sorted((streams or {}).items())]
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     try:
-        os.write(fd, f"{int(timestamp)}\n".encode())
+        os.write(fd, ("\n".join(lines) + "\n").encode())
     finally:
         os.close(fd)
     os.replace(tmp, p)
@@ -224,6 +246,10 @@ class Signing:
         s.sign_outgoing = sign_outgoing
         s.timestamp = max(s.timestamp, self.initial_timestamp())
         s.allow_unsigned_callback = self._allow_unsigned
+        if self.state_path is not None:
+            for k, v in read_streams(self.state_path).items():
+                if v > s.stream_timestamps.get(k, -1):
+                    s.stream_timestamps[k] = v
         orig = mav.check_signature                       # bound method of this instance
 
         def check_signature(msgbuf, src_system, src_component, _orig=orig, _mav=mav):
@@ -276,7 +302,14 @@ class Signing:
     def save(self) -> None:
         """Persist the current timestamp to the state file (if any). OSError propagates."""
         if self.state_path is not None:
-            write_state(self.state_path, self.timestamp())
+            streams: dict = {}
+            for m in self._mavs:
+                for k, v in m.signing.stream_timestamps.items():
+                    if v > streams.get(k, -1):
+                        streams[k] = v
+            if len(streams) > 1024:              # keep the newest streams only
+                streams = dict(sorted(streams.items(), key=lambda kv: kv[1])[-1024:])
+            write_state(self.state_path, self.timestamp(), streams)
 
 
 def is_signing_rejection(msg) -> bool:
@@ -285,6 +318,6 @@ def is_signing_rejection(msg) -> bool:
 
 
 __all__ = ["Signing", "SigningStats", "SigningKeyError", "Rejection", "load_key", "parse_key", "state_path_for",
-           "read_state", "write_state", "timestamp_from_unix", "initial_timestamp", "message_ids",
+           "read_state", "read_streams", "write_state", "timestamp_from_unix", "initial_timestamp", "message_ids",
            "parse_allow_list", "is_signing_rejection", "DEFAULT_ALLOW_UNSIGNED", "UNSIGNED", "BAD_SIGNATURE",
            "REPLAY", "EPOCH_2015_UNIX_S"]

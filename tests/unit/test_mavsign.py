@@ -201,3 +201,24 @@ def test_signing_off_unchanged():
     signed = mav.MAVLink(None, 255, 190)
     Signing(KEY, clock=lambda: T0).configure(signed)
     assert _parse(rx, _arm(signed))[0].get_type() == "COMMAND_LONG"     # a receiver without a key ignores it
+
+
+def test_restart_keeps_incoming_streams(tmp_path):
+    """A capture from before a restart of the receiver is a replay even within pymavlink's one-minute window."""
+    p = _key_file(tmp_path, KEY.hex())
+    tx = mav.MAVLink(None, 255, 190)
+    Signing(KEY, link_id=3, clock=lambda: T0).configure(tx)
+    capture = _arm(tx)
+    rx = mav.MAVLink(None, 1, 1)
+    rx.robust_parsing = True
+    s1 = Signing.from_file(p, clock=lambda: T0)
+    s1.configure(rx)
+    assert _parse(rx, capture)[0].get_type() == "COMMAND_LONG"
+    s1.save()
+    assert mavsign.read_streams(mavsign.state_path_for(p)) == {(3, 255, 190): timestamp_from_unix(T0)}
+    rx2 = mav.MAVLink(None, 1, 1)
+    rx2.robust_parsing = True
+    s2 = Signing.from_file(p, clock=lambda: T0 + 5.0)
+    s2.configure(rx2)
+    assert is_signing_rejection(_parse(rx2, capture)[0]) and s2.stats.rejected_replay == 1
+    assert _parse(rx2, _arm(tx))[0].get_type() == "COMMAND_LONG"        # the live sender goes on
