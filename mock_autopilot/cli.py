@@ -4,6 +4,9 @@
                    [--bind 127.0.0.1:14580] [--remote 127.0.0.1:14540 | --no-remote]
                    [--speed FACTOR | --lockstep [--lockstep-grace S] [--lockstep-idle-speed F]]
                    [--seed N] [--prearm-fail REASON]
+                   [--signing-key FILE [--allow-unsigned MSG,MSG]]
+                   [--loss P] [--delay-ms D] [--jitter-ms J] [--duplicate P] [--reorder P]
+                   [--blackout START_S:DURATION_S ...] [--fault-seed N] [--fault-direction both|rx|tx]
 
 Prints 'mock-autopilot: listening on HOST:PORT' when bound (use --bind HOST:0 for a free port), runs until
 SIGINT / SIGTERM, prints a one-line intake summary and exits 0. A bad argument or config file: one line, exit 2.
@@ -58,6 +61,42 @@ def _seed(text: str) -> int:
     return v
 
 
+def _probability(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and 0.0 <= v <= 1.0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a probability in 0..1")
+    return v
+
+
+def _milliseconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and 0.0 <= v <= 60000.0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be in 0..60000 ms")
+    return v
+
+
+def _blackout(text: str) -> tuple[float, float]:
+    from .faults import parse_blackout
+    try:
+        return parse_blackout(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).replace("blackout: ", "")) from None
+
+
+def _allow_list(text: str) -> tuple:
+    from offboard.mavsign import parse_allow_list
+    try:
+        return parse_allow_list(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).replace("allow-unsigned: ", "")) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="mock-autopilot", description="PX4-compatible mock autopilot (SITL) over UDP MAVLink")
     p.add_argument("--vehicle", help="vehicle file (default configs/vehicles/x500.yaml)")
@@ -78,16 +117,43 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_seed, default=None, help="seed of the disturbances (default: scenario's, 1)")
     p.add_argument("--prearm-fail", metavar="REASON", default=None,
                    help="make the pre-arm check fail with this reason (param MOCK_PREARM_FAIL=0 clears it)")
+    sg = p.add_argument_group("MAVLink 2 signing")
+    sg.add_argument("--signing-key", metavar="FILE", default=None,
+                    help="32-byte key as 64 hex characters, mode 600: sign everything, reject unsigned/badly "
+                         "signed/replayed packets (timestamp kept in FILE.timestamp)")
+    sg.add_argument("--allow-unsigned", type=_allow_list, metavar="MSG,MSG", default=None,
+                    help="message types accepted unsigned (default HEARTBEAT,RADIO_STATUS; 'none' for none)")
+    fg = p.add_argument_group("link fault injection (mock time; both directions unless --fault-direction)")
+    fg.add_argument("--loss", type=_probability, default=0.0, metavar="P", help="drop probability per datagram")
+    fg.add_argument("--delay-ms", type=_milliseconds, default=0.0, metavar="D", help="latency, ms")
+    fg.add_argument("--jitter-ms", type=_milliseconds, default=0.0, metavar="J",
+                    help="latency spread: uniform in D-J..D+J ms (order kept per message type)")
+    fg.add_argument("--duplicate", type=_probability, default=0.0, metavar="P", help="duplicate probability")
+    fg.add_argument("--reorder", type=_probability, default=0.0, metavar="P",
+                    help="probability a datagram is held back max(5 ms, 2 J) and overtaken")
+    fg.add_argument("--blackout", type=_blackout, action="append", default=[], metavar="START_S:DURATION_S",
+                    help="drop everything from START_S for DURATION_S s of mock time (repeatable)")
+    fg.add_argument("--fault-seed", type=_seed, default=None, help="seed of the faults (default: --seed, 1)")
+    fg.add_argument("--fault-direction", choices=("both", "rx", "tx"), default="both",
+                    help="which datagrams the faults act on: received (rx), sent (tx) or both")
     return p
 
 
 def options_from_args(argv: list[str] | None = None):
     from .server import MockOptions
+    from .faults import FaultSettings
     a = build_parser().parse_args(argv)
+    if a.allow_unsigned is not None and a.signing_key is None:
+        build_parser().error("--allow-unsigned needs --signing-key")
+    fseed = a.fault_seed if a.fault_seed is not None else (a.seed if a.seed is not None else 1)
+    faults = FaultSettings(loss=a.loss, delay_ms=a.delay_ms, jitter_ms=a.jitter_ms, duplicate=a.duplicate,
+                           reorder=a.reorder, blackouts_s=tuple(a.blackout), seed=fseed,
+                           directions=a.fault_direction)
     return MockOptions(vehicle_path=a.vehicle, scenario_path=a.scenario, autopilot=a.autopilot, bind=a.bind,
                        remote=None if a.no_remote else a.remote, speed=a.speed, lockstep=a.lockstep,
                        lockstep_grace_s=a.lockstep_grace, lockstep_idle_speed=a.lockstep_idle_speed,
-                       seed=a.seed, prearm_fail=a.prearm_fail, announce=True)
+                       seed=a.seed, prearm_fail=a.prearm_fail, announce=True, signing_key=a.signing_key,
+                       allow_unsigned=a.allow_unsigned, faults=faults if faults.active else None)
 
 
 async def _main_async(options) -> int:
@@ -99,6 +165,13 @@ async def _main_async(options) -> int:
         print(f"mock-autopilot: error: cannot bind {options.bind[0]}:{options.bind[1]}: {exc.strerror or exc}",
               file=sys.stderr)
         return USAGE_EXIT
+    if options.signing_key is not None:
+        print(f"mock-autopilot: signing with {options.signing_key}", flush=True)
+    if options.faults is not None:
+        f = options.faults
+        print(f"mock-autopilot: link faults ({f.directions}): loss {f.loss:g}, delay {f.delay_ms:g} ms, jitter "
+              f"{f.jitter_ms:g} ms, duplicate {f.duplicate:g}, reorder {f.reorder:g}, blackouts "
+              f"{list(f.blackouts_s) or 'none'}, seed {f.seed}", flush=True)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -30,6 +30,27 @@ the pacer drops the backlog instead of racing to catch up (simulated time then r
 5. With the same seed, scenario and peer behaviour, the simulated run (every message and timestamp) is the same
    on every machine and every run, however loaded. All other streams (HEARTBEAT 1 Hz, ATTITUDE, ...) are
    scheduled in simulated time too.
+
+Lockstep under faults (`--loss/--delay-ms/--jitter-ms/--duplicate/--reorder/--blackout`, faults.py). The link
+acts in simulated time, and the gate follows what is actually delivered:
+6. A sample is AWAITED only when its LOCAL_POSITION_NED leaves the mock's fault layer: a sample emitted at T with
+   a tx delay d goes out, and is awaited, at simulated T + d (the physics runs on meanwhile, so several samples
+   may be in flight); a sample whose LOCAL_POSITION_NED is dropped (loss, blackout) is not awaited at all, and
+   neither is a stale one (released after a newer sample: reorder) or a duplicate copy. Peers must answer each
+   sample at most once and never a sample older than one they answered (answering stale or duplicate samples
+   makes arrival times, and so the run, depend on wall-clock scheduling).
+7. The answer releases the gate when its datagram ARRIVES, even if the rx faults then drop it or delay it
+   (then the setpoint acts at arrival + rx delay, or never). A datagram-level peek reads the timestamp of the
+   first message for that (before any signature check: it only paces simulated time).
+8. A delivered sample that gets no answer within the grace (e.g. the peer discarded it because its
+   ATTITUDE_QUATERNION was lost) is SKIPPED: the mock goes on in lockstep (stats.lockstep_skipped). After
+   LOCKSTEP_MAX_SKIPS (3) skips in a row it free-runs as in 4 (the peer is gone). Skips cost wall time only;
+   whether a sample is answered depends on what the peer received, so the run stays deterministic.
+9. Every fault decision comes from a random stream per (direction, message id), seeded by --fault-seed, so the
+   peer's wall-clock traffic (e.g. its 1 Hz HEARTBEAT) and the mock's start-up re-sends (own streams) do not
+   shift the decisions for samples and setpoints. Same seeds + a peer that only sends in answer to samples ->
+   identical runs. A blackout drops every datagram that enters it; during one the mock awaits nothing and
+   runs through in simulated time, so offboard-loss failsafes fire exactly at COM_OF_LOSS_T.
 """
 from __future__ import annotations
 
@@ -80,6 +101,7 @@ class LockstepGate:
         self._recent: collections.deque[int] = collections.deque(maxlen=recent)
         self.answers = 0
         self.timeouts = 0
+        self.skips = 0                          # consecutive samples skipped (faults, see 8.)
 
     def sample_sent(self, t_ms: int) -> None:
         self._recent.append(t_ms)
@@ -92,12 +114,18 @@ class LockstepGate:
             self.pending_ms = None
             self.answers += 1
             self.ever_answered = True
+            self.skips = 0
             return True
         if self.free_running and t_ms in self._recent:
             self.free_running = False
             self.ever_answered = True
             return True
         return False
+
+    def skip(self) -> None:
+        """Faults: the pending (delivered) sample got no answer within the grace; stay in lockstep."""
+        self.pending_ms = None
+        self.skips += 1
 
     def timed_out(self) -> None:
         """The grace expired without an answer: run free until a peer answers again."""

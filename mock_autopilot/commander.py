@@ -224,7 +224,7 @@ class Commander:
     # --- reporting ------------------------------------------------------------------------------------------
 
     def say(self, severity: int, text: str) -> None:
-        self.outbox.append((severity, text[:50]))
+        self.outbox.append((severity, text))          # the server chunks texts > 50 characters
         self.events.append((self._t, text))
 
     @property

@@ -30,7 +30,19 @@ Setpoints (accepted in OFFBOARD for PX4, GUIDED / GUIDED_NOGPS for ArduPilot):
   Non-finite or out-of-range setpoints (thrust outside 0..1, |q| not ~1, |rate| > 50 rad/s, |pos| > 1e4 m,
   |vel| > 100 m/s, |acc| > 100 m/s^2, torque outside -1..1) are dropped and counted (`stats.setpoints_rejected`).
 
-Malformed, truncated or wrong-CRC datagrams are dropped and counted per peer (`stats`), never raised.
+Malformed, truncated or wrong-CRC datagrams are dropped and counted per peer (`stats`), never raised. Every
+datagram handed to the parser lands in exactly one of stats.dgram_ok / dgram_bad / dgram_unknown (unknown
+message id) / dgram_rejected (signing), so rx_datagrams == those four + fault-dropped + in flight - duplicated.
+
+Signing (`MockOptions.signing_key`, offboard/mavsign.py): everything sent is signed; an unsigned, badly signed
+or replayed packet of a type not in the allow-list (default HEARTBEAT, RADIO_STATUS) is dropped before any
+handler, counted (stats.signing) and announced by STATUSTEXT at most once per second of mock time
+("Rejected unsigned COMMAND_LONG from 127.0.0.1:PORT"; texts longer than 50 characters go out as MAVLink 2
+STATUSTEXT chunks). The signing timestamp is persisted next to the key at start and stop.
+
+Fault injection (`MockOptions.faults`, faults.py): seeded loss / delay / jitter / duplicate / reorder / blackout
+on the datagrams received (before parsing) and sent, in MOCK time (simulated time, also in real-time mode).
+In lockstep the gate follows the datagrams as they are delivered (see clock.py, "Lockstep under faults").
 
 Python API:
     mock = MockAutopilot(MockOptions(bind=("127.0.0.1", 0), remote=None, lockstep=True))
@@ -43,6 +55,8 @@ from __future__ import annotations
 
 import asyncio
 import math
+import socket
+import struct
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,8 +65,11 @@ from typing import Callable
 from pymavlink.dialects.v20 import ardupilotmega as mav_ap
 from pymavlink.dialects.v20 import common as mav
 
+from offboard.mavsign import Signing, SigningStats, is_signing_rejection
+
 from .clock import LockstepGate, RealTimePacer
 from .commander import TICK_S, Commander, Setpoint
+from .faults import FaultCounts, FaultSettings, FaultyLink
 from .personality import Mode, personality
 
 DEFAULT_VEHICLE = Path(__file__).resolve().parent.parent / "configs" / "vehicles" / "x500.yaml"
@@ -77,6 +94,11 @@ STREAMS: list[tuple[str, int, float]] = [
 MSG_LPN, MSG_AQ, MSG_ODOM = (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
                              mav.MAVLINK_MSG_ID_ODOMETRY)
 ONE_SHOT = {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
+ANSWER_IDS = (mav.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
+              mav.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET)
+LOCKSTEP_MAX_SKIPS = 3         # lockstep under faults: unanswered delivered samples skipped before free-running
+REJECT_ANNOUNCE_US = 1_000_000
+STATUSTEXT_LEN = 50
 
 _SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
             | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | mav.MAV_SYS_STATUS_SENSOR_GPS
@@ -109,6 +131,11 @@ class MockOptions:
     sysid: int = 1
     compid: int = 1
     announce: bool = False                          # print 'mock-autopilot: listening on HOST:PORT' on start
+    signing_key: str | Path | None = None           # key file (offboard.mavsign); None = no signing
+    allow_unsigned: tuple | None = None             # message names accepted unsigned (None: HEARTBEAT, RADIO_STATUS)
+    signing_persist: bool = True                    # keep the signing timestamp in KEY.timestamp
+    signing_link_id: int = 0
+    faults: FaultSettings | None = None             # link fault injection (None = perfect link)
 
 
 @dataclass
@@ -117,6 +144,7 @@ class PeerStats:
     rx_bad: int = 0
     setpoints: int = 0
     setpoints_rejected: int = 0
+    signing_rejected: int = 0
     sysid: int | None = None
 
 
@@ -133,10 +161,31 @@ class Stats:
     ignored_other_system: int = 0
     commands: dict = field(default_factory=dict)     # (command id, MAV_RESULT) -> count
     peers: dict = field(default_factory=dict)        # (host, port) -> PeerStats
+    rx_unknown: int = 0                              # messages with an unknown id (not handled)
+    rx_parsed: int = 0                               # datagrams handed to the parser (after rx faults)
+    dgram_ok: int = 0                                # ... every message in it valid
+    dgram_bad: int = 0                               # ... some bytes malformed (bad prefix/length/CRC, truncated)
+    dgram_unknown: int = 0                           # ... well-formed, but an unknown message id
+    dgram_rejected: int = 0                          # ... a message refused by signing
+    signing: SigningStats | None = None              # signing counters (None: signing off)
+    faults: dict = field(default_factory=dict)       # "rx" / "tx" -> FaultCounts (empty: no faults)
+    lockstep_skipped: int = 0                        # delivered samples nobody answered (faults, see clock.py)
+    lockstep_not_expected: int = 0                   # samples dropped / stale on the way out: no answer awaited
 
     def summary(self) -> str:
-        return (f"rx ok {self.rx_ok}, rx bad {self.rx_bad}, setpoints {self.setpoints} "
-                f"(rejected {self.setpoints_rejected}), tx {self.tx}, peers {len(self.peers)}")
+        out = (f"rx ok {self.rx_ok}, rx bad {self.rx_bad}, setpoints {self.setpoints} "
+               f"(rejected {self.setpoints_rejected}), tx {self.tx}, peers {len(self.peers)}")
+        out += (f"; datagrams {self.rx_datagrams} (ok {self.dgram_ok}, bad {self.dgram_bad}, unknown id "
+                f"{self.dgram_unknown}, signing-rejected {self.dgram_rejected})")
+        if self.signing is not None:
+            out += "; " + self.signing.summary()
+        for d in ("rx", "tx"):
+            c = self.faults.get(d)
+            if c is not None:
+                out += f"; faults {d}: {c.summary()}"
+        if self.faults:
+            out += f"; lockstep skipped {self.lockstep_skipped}, not awaited {self.lockstep_not_expected}"
+        return out
 
 
 class _Protocol(asyncio.DatagramProtocol):
@@ -182,6 +231,28 @@ class MockAutopilot:
         self._mav.robust_parsing = True
         self._parser = dialect.MAVLink(None, 255, 0)
         self._parser.robust_parsing = True
+        self.signing: Signing | None = None
+        if o.signing_key is not None:
+            self.signing = Signing.from_file(o.signing_key, o.signing_link_id, o.allow_unsigned,
+                                             persist=o.signing_persist)
+            self.signing.configure(self._mav)
+            self.signing.configure(self._parser, sign_outgoing=False)
+            self.stats.signing = self.signing.stats
+        self._reject_announce_us = -REJECT_ANNOUNCE_US
+        self._reject_suppressed = 0
+        self._chunk_id = 0
+        fs = o.faults
+        self._rx_faults = FaultyLink(fs, "rx") if fs is not None and fs.applies_to("rx") else None
+        self._tx_faults = FaultyLink(fs, "tx") if fs is not None and fs.applies_to("tx") else None
+        self._faulty = self._rx_faults is not None or self._tx_faults is not None
+        if self._rx_faults is not None:
+            self.stats.faults["rx"] = self._rx_faults.counts
+        if self._tx_faults is not None:
+            self.stats.faults["tx"] = self._tx_faults.counts
+        self._next_release_us = 1 << 62
+        self._wall_send = False                      # sends triggered by the wall clock use their own fault streams
+        self._last_gated_ms = -1
+        self._sample_msgs: dict[int, tuple] = {}     # t_ms -> the sample's messages (for re-sending it)
         self._dt_us = int(round(o.physics_dt_s * 1e6))
         if self._dt_us <= 0 or self._dt_us > 10000:
             raise ValueError(f"physics_dt_s: {o.physics_dt_s!r} must be in (0, 0.01] s")
@@ -239,6 +310,13 @@ class MockAutopilot:
         loop = asyncio.get_running_loop()
         self._transport, _ = await loop.create_datagram_endpoint(lambda: _Protocol(self),
                                                                  local_addr=tuple(self.options.bind))
+        sock = self._transport.get_extra_info("socket")
+        try:     # bursts (fuzzers, several peers) must not overflow the kernel buffer while physics runs
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 * 1024 * 1024)
+        except (OSError, AttributeError):
+            pass
+        if self.signing is not None:
+            self._save_signing()
         if self.options.announce:
             host, port = self.address
             print(f"mock-autopilot: listening on {host}:{port}", flush=True)
@@ -256,6 +334,14 @@ class MockAutopilot:
         if self._transport is not None:
             self._transport.close()
             self._transport = None
+        if self.signing is not None:
+            self._save_signing()
+
+    def _save_signing(self) -> None:
+        try:
+            self.signing.save()
+        except OSError as exc:
+            print(f"mock-autopilot: warning: cannot save the signing timestamp: {exc}", file=sys.stderr)
 
     async def __aenter__(self) -> "MockAutopilot":
         return await self.start()
@@ -307,13 +393,21 @@ class MockAutopilot:
                         break
                     now = loop.time()
                     if gate.ever_answered and now - t_wait >= gate.grace_s:
+                        if self._faulty and gate.skips < LOCKSTEP_MAX_SKIPS:
+                            gate.skip()                  # faults: a delivered sample the peer did not answer
+                            self.stats.lockstep_skipped += 1
+                            break
                         gate.timed_out()
                         gate.idle.rebase(now, self.t_us)
                         break
-                    if now - last_hb_wall >= 1.0:
-                        last_hb_wall = now
-                        self._emit_heartbeat()
-                    self._emit_sample(resend=True)
+                    self._wall_send = True
+                    try:
+                        if now - last_hb_wall >= 1.0:
+                            last_hb_wall = now
+                            self._emit_heartbeat()
+                        self._resend_pending_sample()
+                    finally:
+                        self._wall_send = False
             if gate.free_running:
                 target = gate.idle.target_us(loop.time(), self.t_us)
                 self._advance_to(target, stop_at_sample=True)
@@ -335,6 +429,10 @@ class MockAutopilot:
         while target_us is None or self.t_us + dt <= target_us:
             plant_step()
             t = self.t_us = self.t_us + dt
+            if t >= self._next_release_us:
+                self._release_due()
+                if stop_at_sample and self._sample_sent:
+                    return
             if t >= self._next_tick_us:
                 self._next_tick_us += int(TICK_S * 1e6)
                 self.commander.tick(t * 1e-6)
@@ -390,22 +488,84 @@ class MockAutopilot:
 
     # --- output ---------------------------------------------------------------------------------------------
 
-    def _send(self, msg) -> None:
+    def _send(self, msg, sample_ms: int | None = None) -> None:
+        """Pack and send to every destination (through the tx faults, if any). sample_ms: this is the
+        LOCAL_POSITION_NED closing the state sample stamped sample_ms (the lockstep gate follows its delivery)."""
         m = self._mav
         buf = msg.pack(m)
         m.seq = (m.seq + 1) & 0xFF
         tr = self._transport
         if tr is None:
             return
+        self.stats.tx += 1
+        f = self._tx_faults
+        if f is None:
+            for addr in self._dests:
+                tr.sendto(buf, addr)
+            if sample_ms is not None:
+                self._sample_released(sample_ms)
+            return
+        stream = (msg.id, "wall") if self._wall_send else msg.id
+        for item, copy in f.push(self.t_us, stream, (buf, sample_ms)):
+            self._tx_now(item, copy)
+        if f.next_release_us < self._next_release_us:
+            self._next_release_us = f.next_release_us
+
+    def _tx_now(self, item: tuple, copy: bool) -> None:
+        buf, sample_ms = item
+        tr = self._transport
+        if tr is None:
+            return
         for addr in self._dests:
             tr.sendto(buf, addr)
-        self.stats.tx += 1
+        if sample_ms is not None and not copy:
+            self._sample_released(sample_ms)
+
+    def _sample_released(self, t_ms: int) -> None:
+        """A sample's closing LOCAL_POSITION_NED went out on the wire: an answer is due (unless it is stale, i.e.
+        overtaken by a newer sample, which a peer must not answer)."""
+        if t_ms <= self._last_gated_ms:
+            self.stats.lockstep_not_expected += 1
+            return
+        self._last_gated_ms = t_ms
+        self._sample_sent = True
+        if self.gate is not None:
+            self.gate.sample_sent(t_ms)
+
+    def _release_due(self) -> None:
+        """Hand on the delayed datagrams (both directions) whose release time (mock time) has come."""
+        t = self.t_us
+        rx, tx = self._rx_faults, self._tx_faults
+        if tx is not None and tx.next_release_us <= t:
+            for item, copy in tx.due(t):
+                self._tx_now(item, copy)
+        if rx is not None and rx.next_release_us <= t:
+            for (data, addr), _ in rx.due(t):
+                self._process_datagram(data, addr)
+        self._next_release_us = min(rx.next_release_us if rx is not None else 1 << 62,
+                                    tx.next_release_us if tx is not None else 1 << 62)
+
+    def _resend_pending_sample(self) -> None:
+        """Lockstep wait: send the pending sample again (re-packed: new sequence number and signature)."""
+        msgs = self._sample_msgs.get(self.gate.pending_ms) if self.gate is not None else None
+        if msgs is None:
+            self._emit_sample(resend=True)
+            return
+        for msg in msgs:
+            self._send(msg)
 
     def _flush_outbox(self) -> None:
         out = self.commander.outbox
         while out:
             sev, text = out.pop(0)
-            self._send(self._mav.statustext_encode(sev, text.encode()[:50]))
+            raw = text.encode()
+            if len(raw) <= STATUSTEXT_LEN:
+                self._send(self._mav.statustext_encode(sev, raw))
+                continue
+            self._chunk_id = self._chunk_id % 65535 + 1       # MAVLink 2 chunked STATUSTEXT (as PX4)
+            chunks = [raw[i:i + STATUSTEXT_LEN] for i in range(0, len(raw), STATUSTEXT_LEN)]
+            for k, chunk in enumerate(chunks):
+                self._send(self._mav.statustext_encode(sev, chunk, self._chunk_id, k))
 
     def statustext(self, severity: int, text: str) -> None:
         self.commander.say(severity, text)
@@ -434,7 +594,9 @@ class MockAutopilot:
         dyn = self.plant.dynamics
         w, x, y, z = dyn.quaternion_tuple
         p, q, r = dyn.rates_tuple
-        self._send(self._mav.attitude_quaternion_encode(self.t_us // 1000, w, x, y, z, p, q, r))
+        msg = self._mav.attitude_quaternion_encode(self.t_us // 1000, w, x, y, z, p, q, r)
+        self._send(msg)
+        return msg
 
     def _emit_local_position_ned(self) -> None:
         """LOCAL_POSITION_NED's stream is the STATE SAMPLE."""
@@ -443,19 +605,26 @@ class MockAutopilot:
     def _emit_sample(self, resend: bool = False) -> None:
         t = self.t_us
         st = self._streams
-        self._emit_attitude_quaternion()
-        self._emit_odometry()
+        aq = self._emit_attitude_quaternion()
+        odom = self._emit_odometry()
         dyn = self.plant.dynamics
         px, py, pz = dyn.position_tuple
         vx, vy, vz = dyn.velocity_tuple
-        self._send(self._mav.local_position_ned_encode(t // 1000, px, py, pz, vx, vy, vz))
-        if not resend:
-            for m in (MSG_AQ, MSG_ODOM):
-                if st[m][0] > 0:
-                    st[m][1] = t + st[m][0]
-            self._sample_sent = True
-            if self.gate is not None:
-                self.gate.sample_sent(t // 1000)
+        lpn = self._mav.local_position_ned_encode(t // 1000, px, py, pz, vx, vy, vz)
+        if resend:
+            self._send(lpn)
+            return
+        t_ms = t // 1000
+        if self.gate is not None:
+            sm = self._sample_msgs
+            sm[t_ms] = (aq, odom, lpn)
+            if len(sm) > 256:
+                for k in sorted(sm)[:128]:
+                    del sm[k]
+        self._send(lpn, sample_ms=t_ms)
+        for m in (MSG_AQ, MSG_ODOM):
+            if st[m][0] > 0:
+                st[m][1] = t + st[m][0]
 
     def _emit_odometry(self) -> None:
         dyn = self.plant.dynamics
@@ -470,9 +639,11 @@ class MockAutopilot:
         vbx = r00 * vn + r10 * ve + r20 * vd
         vby = r01 * vn + r11 * ve + r21 * vd
         vbz = r02 * vn + r12 * ve + r22 * vd
-        self._send(self._mav.odometry_encode(self.t_us, mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_FRD,
-                                             px, py, pz, (w, x, y, z), vbx, vby, vbz, p, q, r,
-                                             _NAN21, _NAN21, 0, mav.MAV_ESTIMATOR_TYPE_NAIVE, 100))
+        msg = self._mav.odometry_encode(self.t_us, mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_FRD,
+                                        px, py, pz, (w, x, y, z), vbx, vby, vbz, p, q, r,
+                                        _NAN21, _NAN21, 0, mav.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+        self._send(msg)
+        return msg
 
     def _latlon(self) -> tuple[int, int, float]:
         px, py, pz = self.plant.dynamics.position_tuple
@@ -548,8 +719,40 @@ class MockAutopilot:
     # --- intake ---------------------------------------------------------------------------------------------
 
     def _on_datagram(self, data: bytes, addr) -> None:
+        self.stats.rx_datagrams += 1
+        f = self._rx_faults
+        if f is None:
+            self._process_datagram(data, addr)
+            return
+        try:
+            stream = _peek_msgid(data)
+            now = f.push(self.t_us, stream, (data, addr))
+            if f.next_release_us < self._next_release_us:
+                self._next_release_us = f.next_release_us
+            if not any(item[0] is data for item, _ in now):
+                self._peek_answer(data)       # dropped or delayed: the peer did answer (lockstep must go on)
+            for (d, a), _ in now:
+                self._process_datagram(d, a)
+        except Exception as exc:              # never let a datagram kill the endpoint
+            self.stats.rx_bad += 1
+            print(f"mock-autopilot: error in rx faults: {exc!r}", file=sys.stderr)
+
+    def _peek_answer(self, data: bytes) -> None:
+        """Lockstep under rx faults: a datagram that is dropped or delayed on its way in may still be the answer
+        the gate waits for; release the gate on its first message's timestamp (before signature checks: the
+        answer only paces simulated time, whether the setpoint acts is decided when it is delivered)."""
+        gate = self.gate
+        if gate is None or gate.pending_ms is None:
+            return
+        t_ms = _peek_answer_ms(data)
+        if t_ms is not None and gate.answer(t_ms):
+            w = self._wake
+            if w is not None and not w.done():
+                w.set_result(None)
+
+    def _process_datagram(self, data: bytes, addr) -> None:
         stats = self.stats
-        stats.rx_datagrams += 1
+        stats.rx_parsed += 1
         peer = stats.peers.get(addr)
         if peer is None:
             peer = stats.peers[addr] = PeerStats()
@@ -562,12 +765,19 @@ class MockAutopilot:
             msgs = p.parse_buffer(data) or ()
         except Exception:                        # robust_parsing should prevent this; never let it escape
             msgs = ()
-        bad = 1 if p.buf_len() > 0 or (data and not msgs) else 0     # truncated / unparsable datagram
+        bad = 1 if p.buf_len() > 0 or not msgs else 0     # truncated / unparsable / empty datagram
+        unknown = rejected = 0
         for m in msgs:
             msg_id = m.get_msgId()
             if msg_id < 0:
-                if msg_id == mav.MAVLINK_MSG_ID_BAD_DATA:   # bad prefix, CRC, length
-                    bad += 1
+                if msg_id == mav.MAVLINK_MSG_ID_BAD_DATA:   # bad prefix, CRC, length, or refused by signing
+                    if self.signing is not None and is_signing_rejection(m):
+                        rejected += 1
+                        self._on_signing_rejection(peer, addr)
+                    else:
+                        bad += 1
+                else:
+                    unknown += 1
                 continue
             peer.rx_ok += 1
             stats.rx_ok += 1
@@ -583,8 +793,35 @@ class MockAutopilot:
         if bad:
             peer.rx_bad += bad
             stats.rx_bad += bad
+            stats.dgram_bad += 1
+        elif rejected:
+            stats.dgram_rejected += 1
+        elif unknown:
+            stats.dgram_unknown += 1
+        else:
+            stats.dgram_ok += 1
+        if unknown:
+            stats.rx_unknown += unknown
         if self.commander.outbox:
             self._flush_outbox()
+
+    def _on_signing_rejection(self, peer: PeerStats, addr) -> None:
+        """Count it; STATUSTEXT at most once per second of mock time (with the number suppressed since)."""
+        r = self.signing.take_rejection()
+        peer.signing_rejected += 1
+        if self.t_us - self._reject_announce_us < REJECT_ANNOUNCE_US:
+            self._reject_suppressed += 1
+            return
+        self._reject_announce_us = self.t_us
+        what = f"{r.reason} {r.msg_name}" if r is not None else "packet"
+        host, port = addr[0], addr[1]
+        text = f"Rejected {what} from {host}:{port}"
+        if self._reject_suppressed:
+            text += f" (+{self._reject_suppressed} since)"
+            self._reject_suppressed = 0
+        self.statustext(4, text)
+        if self.options.announce:
+            print(f"mock-autopilot: {text}", flush=True)
 
     def _for_us(self, target_system: int, target_component: int | None = None) -> bool:
         o = self.options
@@ -854,6 +1091,31 @@ def _param_name(raw) -> str:
 
 def _i16(v: float) -> int:
     return max(-32768, min(32767, int(round(v))))
+
+
+def _peek_msgid(data: bytes) -> int:
+    """Message id of a datagram's first packet from its header bytes (-1 if it does not start like MAVLink)."""
+    n = len(data)
+    if n >= 10 and data[0] == 0xFD:
+        return data[7] | (data[8] << 8) | (data[9] << 16)
+    if n >= 6 and data[0] == 0xFE:
+        return data[5]
+    return -1
+
+
+def _peek_answer_ms(data: bytes) -> int | None:
+    """time_boot_ms of a datagram's first packet if it is a lockstep answer (a setpoint), else None."""
+    msg_id = _peek_msgid(data)
+    if msg_id not in ANSWER_IDS:
+        return None
+    if data[0] == 0xFD:
+        plen, start = data[1], 10
+    else:
+        plen, start = data[1], 6
+    payload = bytes(data[start:start + plen]) + b"\0" * 8      # MAVLink 2 drops trailing zero bytes
+    if msg_id == mav.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET:
+        return struct.unpack_from("<Q", payload)[0] // 1000
+    return struct.unpack_from("<I", payload)[0]
 
 
 def _set_if_pending(fut: asyncio.Future) -> None:
