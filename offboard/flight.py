@@ -35,10 +35,10 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from .control.law import SlidingModeController
 from .control.types import ControlOutput, Reference, VehicleState
-from .flightlog import COLUMNS, FlightLog
+from .flightlog import COLUMNS, FlightLog, clean_text
 from .frames import euler_rate_matrix, euler_to_quat, quat_to_euler
 from .link.autopilots import Autopilot, ArduPilot, AP_GUIDED, AP_GUIDED_NOGPS, GUID_OPTIONS_THRUST_BIT, \
-    attitude_to_rates, detect, result_name
+    attitude_to_rates, detect, restamp, result_name
 from .link.transport import LinkError, MavlinkLink, parse_url
 from .report import Series
 from .settings import Mission
@@ -66,30 +66,96 @@ class FlightError(RuntimeError):
 # --- pure parts ---------------------------------------------------------------------------------------------------
 
 class StateAssembler:
-    """ATTITUDE_QUATERNION + LOCAL_POSITION_NED -> VehicleState, with the autopilot's own time_boot_ms."""
+    """ATTITUDE_QUATERNION + LOCAL_POSITION_NED -> VehicleState, with the autopilot's own time_boot_ms.
 
-    def __init__(self) -> None:
+    A sample whose parts are not finite, or whose quaternion is not unit, gives None and says why in `reason`
+    (None when the sample is merely incomplete: no attitude close enough in time)."""
+
+    def __init__(self, quaternion_tolerance: float = 0.01) -> None:
         self._q: Optional[np.ndarray] = None
         self._rates: Optional[np.ndarray] = None
         self._t_att_ms = -1
+        self._att_bad: Optional[str] = None
+        self._tol = quaternion_tolerance
+        self.reason: Optional[str] = None
 
     def attitude(self, time_boot_ms: int, q: tuple, rates_frd: tuple) -> None:
-        qa = np.array(q, dtype=float)
-        if not np.all(np.isfinite(qa)) or not 0.5 < float(qa @ qa) < 1.5:
-            return
-        self._q = qa / math.sqrt(float(qa @ qa))
-        self._rates = np.array(rates_frd, dtype=float)
         self._t_att_ms = int(time_boot_ms)
+        w, x, y, z = q
+        n2 = w * w + x * x + y * y + z * z
+        p, qr, r = rates_frd
+        if not math.isfinite(n2 + p + qr + r):
+            self._att_bad = "non-finite attitude or body rates"
+            return
+        n = math.sqrt(n2)
+        if abs(n - 1.0) > self._tol:
+            self._att_bad = f"attitude quaternion not unit (|q| = {n:.3g})"
+            return
+        self._att_bad = None
+        self._q = np.array((w / n, x / n, y / n, z / n))
+        self._rates = np.array((p, qr, r), dtype=float)
 
     def position(self, time_boot_ms: int, pos_ned: tuple, vel_ned: tuple) -> Optional[VehicleState]:
-        """A complete state sample, or None if there is no attitude close enough in time (or NaNs)."""
-        if self._q is None or abs(int(time_boot_ms) - self._t_att_ms) > ATTITUDE_MATCH_S * 1000:
+        """A complete state sample, or None (see `reason`)."""
+        self.reason = None
+        if abs(int(time_boot_ms) - self._t_att_ms) > ATTITUDE_MATCH_S * 1000 or (
+                self._q is None and self._att_bad is None):
             return None
-        p = np.array(pos_ned, dtype=float)
-        v = np.array(vel_ned, dtype=float)
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v)) and np.all(np.isfinite(self._rates))):
+        if self._att_bad is not None:
+            self.reason = self._att_bad
             return None
-        return VehicleState(time_boot_ms * 1e-3, p, v, self._q, self._rates)
+        x, y, z = pos_ned
+        vx, vy, vz = vel_ned
+        if not math.isfinite(x + y + z + vx + vy + vz):
+            self.reason = "non-finite position or velocity"
+            return None
+        return VehicleState(time_boot_ms * 1e-3, np.array((x, y, z), dtype=float),
+                            np.array((vx, vy, vz), dtype=float), self._q, self._rates)
+
+
+class StateCheck:
+    """Plausibility of each state sample against the last good one (pure): speed, velocity change and position
+    against the prediction from the last good sample, within the bounds of `StateCheckSettings`; an estimator
+    reset announced by the autopilot (`reset()`) makes the next sample bad."""
+
+    def __init__(self, settings) -> None:
+        self.s = settings
+        self._max_rate = math.radians(settings.max_rate_deg_s)
+        self.good: Optional[VehicleState] = None
+        self._reset: Optional[str] = None
+
+    def reset(self, what: str) -> None:
+        self._reset = what
+
+    def check(self, st: VehicleState) -> Optional[str]:
+        """None if the sample is plausible (it becomes the last good one), else a one-line reason."""
+        s = self.s
+        if self._reset is not None:
+            reason, self._reset = self._reset, None
+            return reason
+        vx, vy, vz = st.velocity_ned_m_s
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        if speed > s.max_speed_m_s:
+            return f"speed {speed:.1f} m/s beyond the plausible {s.max_speed_m_s:g} m/s"
+        p, q, r = st.rates_frd_rad_s
+        if max(abs(p), abs(q), abs(r)) > self._max_rate:
+            return f"body rate beyond the plausible {s.max_rate_deg_s:g} deg/s"
+        g = self.good
+        if g is not None:
+            dt = st.t_s - g.t_s
+            if dt > 0.0:
+                a = s.max_acceleration_m_s2
+                dv = st.velocity_ned_m_s - g.velocity_ned_m_s
+                dv_n = math.sqrt(float(dv @ dv))
+                if dv_n > s.velocity_tolerance_m_s + a * dt:
+                    return f"velocity jump of {dv_n:.2f} m/s in {dt:.3f} s"
+                pred = g.position_ned_m + 0.5 * dt * (g.velocity_ned_m_s + st.velocity_ned_m_s)
+                e = st.position_ned_m - pred
+                e_n = math.sqrt(float(e @ e))
+                if e_n > s.position_tolerance_m + 0.5 * a * dt * dt:
+                    return f"position jump of {e_n:.2f} m in {dt:.3f} s"
+        self.good = st
+        return None
 
 
 def tilt_rad(q: np.ndarray) -> float:
@@ -201,6 +267,8 @@ class TickResult:
     setpoint: tuple = ()                 # sp columns: q(4), thrust, rates(3), torque(3)
     breach: Optional[str] = None
     phase_done: Optional[str] = None     # a phase that ended at this tick
+    held: bool = False                   # a bad sample: the last good setpoint again
+    failed: Optional[str] = None         # bad samples for longer than state_check.hold_s: hand over
 
 
 class FlightCore:
@@ -224,6 +292,28 @@ class FlightCore:
         self.landed_state = 0
         self._max_torque = np.asarray(mission.vehicle.max_torque_frd_n_m)
         self._gain = np.asarray(self.ms.rates_gain_per_s)
+        self.last_message = None             # the last setpoint sent for a good sample (held on bad ones)
+        self.last_setpoint: tuple = ()
+        self.bad_since: Optional[float] = None
+        self.bad_reason: Optional[str] = None
+        self.bad_samples = 0
+
+    def hold(self, t_s: float, reason: str) -> TickResult:
+        """A bad state sample at t_s: the last good setpoint again, stamped t_s (so a lockstep autopilot moves on),
+        for at most state_check.hold_s of autopilot time; after that `failed` says why we must hand over."""
+        if self.phase not in STREAMING:
+            return TickResult()
+        self.bad_samples += 1
+        if self.bad_since is None:
+            self.bad_since, self.bad_reason = t_s, reason
+        hold_s = self.ms.state_check.hold_s
+        if t_s - self.bad_since > hold_s + 1e-9:
+            return TickResult(failed=f"bad state samples for {t_s - self.bad_since:.2f} s (limit {hold_s:g} s; "
+                                     f"first: {self.bad_reason}; last: {reason})")
+        msg = self.last_message
+        if msg is not None:
+            restamp(msg, int(round(t_s * 1000)))
+        return TickResult(message=msg, setpoint=self.last_setpoint, held=True)
 
     def enter(self, phase: str, t_s: float) -> None:
         self.phase, self.phase_t0 = phase, t_s
@@ -248,6 +338,13 @@ class FlightCore:
 
     def tick(self, state: VehicleState) -> TickResult:
         """One state sample: phase transitions, the reference, the controller, the setpoint message."""
+        res = self._tick(state)
+        if res.message is not None:
+            self.last_message, self.last_setpoint = res.message, res.setpoint
+        self.bad_since = None
+        return res
+
+    def _tick(self, state: VehicleState) -> TickResult:
         t = state.t_s
         ph = self.phase
         if ph not in STREAMING:
@@ -349,7 +446,7 @@ class FlightRunner:
 
     def __init__(self, mission: Mission, controller: SlidingModeController, trajectory, connect: str,
                  log_path: str, hover_thrust: float, say: Callable[[str], None] = print,
-                 install_signals: bool = True, latency_ns: Optional[list] = None) -> None:
+                 install_signals: bool = True, latency_ns: Optional[list] = None, signing=None) -> None:
         self.mission, self.ms = mission, mission.file
         self.controller = controller
         self.plan = FlightPlan(trajectory, self.ms.duration_s, self.ms.takeoff, self.ms.landing)
@@ -359,8 +456,16 @@ class FlightRunner:
         self.say = say
         self.install_signals = install_signals
         self.latency_ns = latency_ns
-        self.link = MavlinkLink(self.endpoint, self._on_message)
-        self.assembler = StateAssembler()
+        self.signing = signing
+        self.link = MavlinkLink(self.endpoint, self._on_message, signing=signing)
+        self.assembler = StateAssembler(self.ms.state_check.quaternion_tolerance)
+        self.check = StateCheck(self.ms.state_check)
+        self._last_sample_t: Optional[float] = None    # autopilot time of the newest sample seen
+        self._answer = None                            # the message that answered it
+        self._odom_reset: Optional[int] = None
+        self.stale_samples = 0                         # duplicated / reordered samples (older than the newest)
+        self.bad_samples = 0                           # implausible samples (also before the flight began)
+        self.handover_reason: Optional[str] = None
         self.core: Optional[FlightCore] = None
         self.autopilot: Optional[Autopilot] = None
         self.target = (1, 1)
@@ -392,16 +497,28 @@ class FlightRunner:
     # --- message intake -------------------------------------------------------------------------------------
 
     def _on_message(self, m, t_rx_ns: int) -> None:
-        mid = m.get_msgId()
-        if mid == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
-            self.assembler.attitude(m.time_boot_ms, (m.q1, m.q2, m.q3, m.q4), (m.rollspeed, m.pitchspeed,
-                                                                                  m.yawspeed))
-        elif mid == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+        mid = m._header.msgId
+        if mid == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            if self.autopilot is None:
+                return
             st = self.assembler.position(m.time_boot_ms, (m.x, m.y, m.z), (m.vx, m.vy, m.vz))
             if st is not None:
                 self._on_state(st, t_rx_ns)
+            elif self.assembler.reason is not None:
+                self._on_bad_sample(m.time_boot_ms * 1e-3, self.assembler.reason)
+        elif mid == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+            if self.autopilot is not None:
+                self.assembler.attitude(m.time_boot_ms, (m.q1, m.q2, m.q3, m.q4),
+                                        (m.rollspeed, m.pitchspeed, m.yawspeed))
         elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             self._on_heartbeat(m)
+        elif self.autopilot is None:          # nothing but the autopilot's HEARTBEAT counts before we found it
+            return
+        elif mid == mavlink.MAVLINK_MSG_ID_ODOMETRY:
+            rc = getattr(m, "reset_counter", 0)
+            if self._odom_reset is not None and rc != self._odom_reset:
+                self.check.reset(f"estimator reset (ODOMETRY reset_counter {self._odom_reset} -> {rc})")
+            self._odom_reset = rc
         elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
             fut = self._acks.get(m.command)
             if fut is not None and not fut.done():
@@ -460,8 +577,61 @@ class FlightRunner:
             if not fut.done() and pred(m):
                 fut.set_result(m)
 
-    def _on_state(self, st: VehicleState, t_rx_ns: int) -> None:
+    def _fresh(self, t_s: float) -> bool:
+        """False for a sample not newer than the newest one (duplicated or reordered on the way); the newest one
+        again (a lockstep autopilot re-sends a sample it got no answer to) is answered again."""
+        last = self._last_sample_t
+        if last is not None and t_s <= last:
+            if t_s == last:
+                if self._answer is None:         # not answered (before the flight core existed): take it again
+                    return True
+                self.link.send(self._answer)
+                return False
+            self.stale_samples += 1
+            return False
+        self._last_sample_t = t_s
+        self._answer = None
+        return True
+
+    def _on_bad_sample(self, t_s: float, reason: str) -> None:
+        """A NaN / implausible sample: hold the last good setpoint (FlightCore.hold), hand over when it lasts."""
+        if not self._fresh(t_s):
+            return
         self.last_sample_wall = time.monotonic()
+        self.bad_samples += 1
+        core = self.core
+        if core is None or core.phase not in STREAMING:
+            return
+        first = core.bad_since is None
+        res = core.hold(t_s, reason)
+        if res.failed is not None:
+            self._handover(f"{res.failed}; our setpoints stopped, the vehicle is left to the autopilot's "
+                           f"failsafe", EXIT_HANDOVER)
+            return
+        if first:
+            self.say(f"offboard: bad state sample at t = {t_s:.3f} s ({reason}): holding the last setpoint for "
+                     f"up to {self.ms.state_check.hold_s:g} s")
+        self._send_tick(res.message)
+
+    def _send_tick(self, message) -> None:
+        """Queued commands, then the tick's setpoint (the lockstep answer is the last message of a tick)."""
+        if self._outbox:
+            for msg in self._outbox:
+                self.link.send(msg)
+            self._outbox.clear()
+        if message is not None:
+            self.link.send(message)
+            self._answer = message
+
+    def _on_state(self, st: VehicleState, t_rx_ns: int) -> None:
+        if not self._fresh(st.t_s):
+            return
+        self.last_sample_wall = time.monotonic()
+        reason = self.check.check(st)
+        if reason is not None:
+            self._last_sample_t = None          # let _on_bad_sample take it
+            self._on_bad_sample(st.t_s, reason)
+            return
         self.last_state = st
         if self._first_sample is not None and not self._first_sample.done():
             self._first_sample.set_result(st)
@@ -475,15 +645,9 @@ class FlightRunner:
             traceback.print_exc()
             self._handover(f"internal error in the control tick: {exc!r}", EXIT_FAILED)
             return
-        # commands queued for this tick go before its setpoint (the lockstep answer is the last message)
-        if self._outbox:
-            for msg in self._outbox:
-                self.link.send(msg)
-            self._outbox.clear()
-        if res.message is not None:
-            self.link.send(res.message)
-            if self.latency_ns is not None:
-                self.latency_ns.append(time.perf_counter_ns() - t_rx_ns)
+        self._send_tick(res.message)
+        if res.message is not None and self.latency_ns is not None:
+            self.latency_ns.append(time.perf_counter_ns() - t_rx_ns)
         self.ticks += 1
         self._log_row(st, res)
         if res.phase_done is not None:
@@ -495,33 +659,57 @@ class FlightRunner:
 
     # --- log ------------------------------------------------------------------------------------------------
 
-    def _log_row(self, st: VehicleState, res: TickResult) -> None:
+    def _log_row(self, st: VehicleState, res: TickResult, event: str = "") -> None:
+        """The tick's row (built from Python floats: formatting numpy scalars costs twice as much)."""
         core = self.core
         eta = quat_to_euler(st.quaternion)
-        w = euler_rate_matrix(eta[0], eta[1])
-        d_true = np.concatenate((self._dist_f, w.T @ self._dist_t))
         ref, out = res.reference, res.out
-        nan3 = (math.nan,) * 3
-        rp = tuple(ref.position_ned_m) if ref is not None else nan3
-        rv = tuple(ref.velocity_ned_m_s) if ref is not None else nan3
-        ryaw = ref.yaw_rad if ref is not None else math.nan
-        err = tuple(st.position_ned_m - ref.position_ned_m) if ref is not None else nan3
-        eyaw = math.atan2(math.sin(eta[2] - ryaw), math.cos(eta[2] - ryaw)) if ref is not None else math.nan
-        u = tuple(out.u) if out is not None else (math.nan,) * 6
-        dh = tuple(out.d_hat) if out is not None else (math.nan,) * 6
-        sp = res.setpoint or (math.nan,) * 11
-        ls = self.link.stats
         if core.phase == TRACK and ref is not None and out is not None:
-            self.track.add(core.t_track, st.position_ned_m.copy(), np.array(rp), float(eta[2]), ryaw, d_true,
-                           out.d_hat.copy())
+            w = euler_rate_matrix(eta[0], eta[1])
+            d_true = np.concatenate((self._dist_f, w.T @ self._dist_t))
+            self.track.add(core.t_track, st.position_ned_m.copy(), ref.position_ned_m.copy(), float(eta[2]),
+                           ref.yaw_rad, d_true, out.d_hat)
         if self.log is None:
             return
-        row = [time.monotonic() - self.t0_wall, st.t_s, int(round(st.t_s * 1000)),
+        nan3 = [math.nan] * 3
+        eta_l = eta.tolist()
+        if ref is not None:
+            rp, rv, ryaw = ref.position_ned_m.tolist(), ref.velocity_ned_m_s.tolist(), float(ref.yaw_rad)
+            err = (st.position_ned_m - ref.position_ned_m).tolist()
+            eyaw = math.atan2(math.sin(eta_l[2] - ryaw), math.cos(eta_l[2] - ryaw))
+        else:
+            rp = rv = err = nan3
+            ryaw = eyaw = math.nan
+        if out is not None:
+            u, dh = list(out._u), list(out._d_hat)      # the output's float tuples (no array round trip)
+        else:
+            u = dh = [math.nan] * 6
+        if math.isnan(self._dist_f[0]):
+            d_true_l = [math.nan] * 6
+        else:
+            w = euler_rate_matrix(eta_l[0], eta_l[1])
+            d_true_l = self._dist_f.tolist() + (w.T @ self._dist_t).tolist()
+        sp = list(res.setpoint) if res.setpoint else [math.nan] * 11
+        ls = self.link.stats
+        t_s = st.t_s
+        row = [time.monotonic() - self.t0_wall, t_s, int(round(t_s * 1000)),
                core.t_track if core.phase == TRACK else math.nan, core.phase, self.ms.law, self.ms.output]
-        row += list(st.position_ned_m) + list(st.velocity_ned_m_s) + list(st.quaternion) + list(eta)
-        row += list(st.rates_frd_rad_s) + list(rp) + list(rv) + [ryaw] + list(err) + [eyaw]
-        row += list(u) + list(dh) + list(d_true) + list(sp)
-        row += [ls.rx_messages, ls.rx_bad, ls.rx_foreign, ls.tx_messages, ls.tx_errors]
+        row += st.position_ned_m.tolist()
+        row += st.velocity_ned_m_s.tolist()
+        row += st.quaternion.tolist()
+        row += eta_l
+        row += st.rates_frd_rad_s.tolist()
+        row += rp
+        row += rv
+        row.append(ryaw)
+        row += err
+        row.append(eyaw)
+        row += u
+        row += dh
+        row += d_true_l
+        row += sp
+        row += [ls.rx_messages, ls.rx_bad, ls.rx_foreign, ls.rx_rejected, ls.tx_messages, ls.tx_errors,
+                self.bad_samples, clean_text(event)]
         self.log.write(row)
 
     # --- commands -------------------------------------------------------------------------------------------
@@ -618,9 +806,11 @@ class FlightRunner:
             return
         core.enter(HANDOVER, self.last_state.t_s if self.last_state else 0.0)
         self._outbox.clear()
+        self._answer = None
         self.controller.reset()
-        if self.last_state is not None:
-            self._log_row(self.last_state, TickResult())   # the hand-over is in the log even with no telemetry
+        self.handover_reason = reason
+        if self.last_state is not None:                     # the hand-over is in the log even with no telemetry
+            self._log_row(self.last_state, TickResult(), event=f"handover: {reason}")
         self.say(f"offboard: {reason}")
         if action is not None and self.autopilot is not None:
             cmd = self.autopilot.set_land() if action == "land" else self.autopilot.set_hold()

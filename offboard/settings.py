@@ -307,6 +307,26 @@ class SafetySettings:
 
 
 @dataclass(frozen=True, kw_only=True)
+class StateCheckSettings:
+    """Plausibility of each state sample against the last good one. A bad sample (NaN, a jump beyond these
+    physical bounds, a quaternion that is not unit, an estimator reset) is not flown on: the last good setpoint
+    is held for at most hold_s of autopilot time, then our setpoints stop and the autopilot's failsafe acts."""
+    hold_s: float = spec("s", "longest run of bad samples bridged by holding the last good setpoint", 0.3,
+                         min=0.0, max=5.0)
+    max_speed_m_s: float = spec("m/s", "largest plausible speed", 30.0, min=0.5, max=200.0)
+    max_acceleration_m_s2: float = spec("m/s^2", "largest plausible acceleration: bounds the velocity change "
+                                        "and the position prediction error between samples", 30.0, min=1.0,
+                                        max=500.0)
+    position_tolerance_m: float = spec("m", "position error allowed against the prediction from the last good "
+                                       "sample (plus the acceleration bound)", 0.3, min=0.01, max=100.0)
+    velocity_tolerance_m_s: float = spec("m/s", "velocity change allowed on top of the acceleration bound", 0.5,
+                                         min=0.01, max=100.0)
+    max_rate_deg_s: float = spec("deg/s", "largest plausible body rate", 2000.0, min=10.0, max=10000.0)
+    quaternion_tolerance: float = spec("-", "largest allowed | |q| - 1 | of the attitude quaternion", 0.01,
+                                       min=1e-6, max=0.5)
+
+
+@dataclass(frozen=True, kw_only=True)
 class TakeoffSettings:
     """Take-off to the trajectory's start, flown by our own controller (min-jerk legs: up, then across)."""
     climb_speed_m_s: float = spec("m/s", "mean climb speed of the vertical leg", 0.8, min=0.05, max=5.0)
@@ -381,6 +401,22 @@ class MissionSettings:
     landing: LandingSettings = section(LandingSettings, "landing")
     timeouts: TimeoutSettings = section(TimeoutSettings, "timeouts")
     ardupilot: ArduPilotSettings = section(ArduPilotSettings, "ArduPilot specifics")
+    state_check: StateCheckSettings = section(StateCheckSettings, "plausibility of state samples")
+    signing_key: Optional[str] = spec("", "MAVLink 2 signing key file (64 hex characters, mode 0600; relative to "
+                                      "this file); --signing-key overrides it. Without a key nothing is signed",
+                                      None)
+    signing_allow_unsigned: tuple[str, ...] = spec("", "message types accepted unsigned while signing is on",
+                                                   ["HEARTBEAT", "RADIO_STATUS"])
+    retake_control: bool = spec("", "after the autopilot's offboard-loss failsafe took over, re-enter "
+                                "OFFBOARD / GUIDED once telemetry is back (never after a pilot's mode change)",
+                                False)
+
+    def __post_init__(self) -> None:
+        from .mavsign import message_ids     # late: pymavlink is only needed by missions
+        try:
+            message_ids(self.signing_allow_unsigned)
+        except ValueError as exc:
+            raise ValueError(f"signing_allow_unsigned: {str(exc).partition(': ')[2]}") from None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -405,5 +441,5 @@ __all__ = [
     "AllocationSettings", "TrajectorySettings", "DisturbanceSettings", "SinusoidSettings", "GustSettings",
     "DrydenSettings", "MismatchSettings", "ScenarioFile", "Scenario", "load_vehicle", "load_controller",
     "load_scenario", "load_settings", "load_yaml", "Optional", "MissionSettings", "SafetySettings",
-    "TakeoffSettings", "LandingSettings", "TimeoutSettings", "ArduPilotSettings", "Mission", "load_mission",
+    "TakeoffSettings", "StateCheckSettings", "LandingSettings", "TimeoutSettings", "ArduPilotSettings", "Mission", "load_mission",
 ]

@@ -191,6 +191,14 @@ def detect(heartbeat) -> Autopilot | None:
     return None
 
 
+def restamp(setpoint, time_boot_ms: int) -> None:
+    """Give a setpoint message built by `Autopilot.*_setpoint` a new sample time (it is packed again on send)."""
+    if setpoint.get_msgId() == mavlink.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET:
+        setpoint.time_usec = int(time_boot_ms) * 1000
+    else:
+        setpoint.time_boot_ms = int(time_boot_ms) & 0xFFFFFFFF
+
+
 def attitude_to_rates(q: np.ndarray, q_sp: np.ndarray, gain_per_s: np.ndarray) -> np.ndarray:
     """Body-rate setpoint (FRD, rad/s) that turns attitude q towards q_sp: omega = K * 2 sign(w) vec(q^-1 q_sp)
     (PX4's attitude P law without yaw weighting); used by the 'rates' output."""

@@ -6,9 +6,13 @@ Connection URLs as MAVSDK writes them:
 - `serial:///dev/ttyACM0:921600` a serial device at a baud rate (needs pyserial).
 `udp://` (MAVSDK's older spelling) means udpin.
 
-Every received datagram is parsed on its own (a truncated packet cannot poison the next one); a packet that fails
-to parse (bad CRC, truncation, unknown id) is dropped and counted in `LinkStats.rx_bad`. Messages from systems
-other than the locked peer are counted in `rx_foreign` and not delivered. Nothing here raises on bad input.
+Every received datagram is parsed on its own (a truncated packet cannot poison the next one); a datagram with any
+malformed packet in it (bad CRC, truncation, wrong length, garbage) is dropped whole and counted in
+`LinkStats.rx_bad` (UDP delivers datagrams intact: a malformed packet means a broken or hostile sender). Once the
+autopilot is found (`lock_peer`), only its system id, component id and address are listened to; everything else
+is counted in `rx_foreign` and not delivered. With a signing key (`offboard.mavsign.Signing`) everything we send
+is signed and unsigned / badly signed / replayed messages are refused (except the allow-list) and counted.
+Every datagram lands in exactly one outcome counter (`LinkStats.accounted`). Nothing here raises on bad input.
 """
 from __future__ import annotations
 
@@ -28,18 +32,47 @@ class LinkError(RuntimeError):
 
 @dataclass
 class LinkStats:
-    """Counters of one link (all since it was opened)."""
+    """Counters of one link (all since it was opened).
+
+    Messages: `rx_messages` delivered to the flight; not delivered: `rx_foreign` (another system / component,
+    or a datagram from another address than the autopilot's), `rx_unknown` (well-formed, id not in the dialect),
+    `rx_unsigned` / `rx_bad_signature` / `rx_replay` (refused by signing). `rx_bad` counts malformed datagrams
+    (bad CRC, truncated, wrong length, garbage; serial: malformed packets), which are dropped whole.
+
+    Datagrams (UDP): each one lands in exactly one `dg_*` outcome, so
+    rx_datagrams == dg_ok + dg_bad + dg_rejected + dg_foreign + dg_ignored (see `accounted`)."""
     rx_datagrams: int = 0
     rx_bytes: int = 0
     rx_messages: int = 0
-    rx_bad: int = 0          # packets dropped: bad CRC, truncated, unknown message id, garbage
-    rx_foreign: int = 0      # well-formed messages from a system other than the peer, ignored
+    rx_bad: int = 0
+    rx_foreign: int = 0
+    rx_unknown: int = 0
+    rx_unsigned: int = 0
+    rx_bad_signature: int = 0
+    rx_replay: int = 0
     tx_messages: int = 0
     tx_bytes: int = 0
     tx_errors: int = 0       # sends that failed (no peer yet, socket error)
+    dg_ok: int = 0           # at least one message delivered, nothing refused
+    dg_bad: int = 0          # malformed: dropped whole
+    dg_rejected: int = 0     # a message refused by signing
+    dg_foreign: int = 0      # from another address, or only messages from other systems
+    dg_ignored: int = 0      # only unknown message ids / nothing to deliver
+
+    @property
+    def rx_rejected(self) -> int:
+        """Messages refused by signing (unsigned, bad signature, replay)."""
+        return self.rx_unsigned + self.rx_bad_signature + self.rx_replay
+
+    @property
+    def accounted(self) -> bool:
+        """True if every datagram is in exactly one outcome."""
+        return self.rx_datagrams == self.dg_ok + self.dg_bad + self.dg_rejected + self.dg_foreign + self.dg_ignored
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d["rx_rejected"] = self.rx_rejected
+        return d
 
 
 @dataclass(frozen=True)
@@ -88,31 +121,48 @@ class _Sink:
         raise RuntimeError("use MavlinkLink.send()")
 
 
+_BAD_DATA = mavlink.MAVLINK_MSG_ID_BAD_DATA
+_KNOWN_IDS = frozenset(mavlink.mavlink_map)
+
+
 class MavlinkLink:
     """One MAVLink connection: packs and sends messages, parses and delivers received ones.
 
     `on_message(msg, t_rx_ns)` is called for each good message from the peer (inside the event loop, at once
-    when the datagram arrives). `peer_system` locks the link to one system id once known (`lock_peer`)."""
+    when the datagram arrives). `lock_peer(system, component)` (called from on_message) locks the link to that
+    system, component and the address the message came from; everything else is counted as foreign.
+    `signing` (an `offboard.mavsign.Signing`) signs what we send and refuses unsigned / badly signed / replayed
+    messages except its allow-list."""
 
     def __init__(self, endpoint: Endpoint, on_message: MessageHandler, source_system: int = 245,
-                 source_component: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER) -> None:
+                 source_component: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER, signing=None) -> None:
         self.endpoint = endpoint
         self.on_message = on_message
         self.stats = LinkStats()
         self.peer_system: Optional[int] = None
         self.peer_component: Optional[int] = None
+        self.peer_address: Optional[tuple] = None
+        self.peer_signs = False              # the peer's messages carry a signature (seen without a key of ours)
+        self.signing = signing
         self._tx = mavlink.MAVLink(_Sink(), srcSystem=source_system, srcComponent=source_component)
-        self._rx = self._new_parser()
+        self._rx = mavlink.MAVLink(_Sink())
+        self._rx.robust_parsing = True
+        if signing is not None:
+            signing.configure(self._tx, sign_outgoing=True)
+            signing.configure(self._rx, sign_outgoing=False)
         self._transport: Optional[asyncio.BaseTransport] = None
         self._remote: Optional[tuple[str, int]] = None
+        self._addr: Optional[tuple] = None   # address of the datagram being delivered
         self._serial = None
         self._loop: Optional[asyncio.AbstractEventLoop] = None
 
-    @staticmethod
-    def _new_parser() -> mavlink.MAVLink:
-        p = mavlink.MAVLink(_Sink())
-        p.robust_parsing = True
-        return p
+    def _reset_parser(self) -> None:
+        """Drop a partial packet (keeps the parser's signing state: stream timestamps)."""
+        p = self._rx
+        p.buf = bytearray()
+        p.buf_index = 0
+        p.expected_length = mavlink.HEADER_LEN_V1 + 2
+        p.have_prefix_error = False
 
     # --- lifecycle --------------------------------------------------------------------------------------------
 
@@ -177,18 +227,24 @@ class MavlinkLink:
         return self._serial is not None or self._remote is not None
 
     def lock_peer(self, system: int, component: int) -> None:
-        """Accept messages only from this system from now on (others are counted as foreign)."""
+        """Accept messages only from this system and component, and (UDP) only from the address of the message
+        being delivered; replies go to that address from now on."""
         self.peer_system, self.peer_component = system, component
+        if self._addr is not None:
+            self.peer_address = self._addr
+            self._remote = self._addr
 
     # --- sending ----------------------------------------------------------------------------------------------
 
     def send(self, msg) -> bool:
         """Pack and send one message; False (counted in tx_errors) if there is no peer yet or the send failed."""
+        tx = self._tx
         try:
-            buf = msg.pack(self._tx)
+            buf = msg.pack(tx)
         except Exception:   # a value out of the field's range: a programming error, but never crash the flight
             self.stats.tx_errors += 1
             return False
+        tx.seq = (tx.seq + 1) & 0xFF
         return self.send_bytes(buf)
 
     def send_bytes(self, buf: bytes) -> bool:
@@ -210,53 +266,116 @@ class MavlinkLink:
     # --- receiving --------------------------------------------------------------------------------------------
 
     def _datagram(self, data: bytes, addr: tuple, t_rx_ns: int) -> None:
+        """One UDP datagram: parsed on its own; dropped whole if any of it is malformed."""
         st = self.stats
         st.rx_datagrams += 1
         st.rx_bytes += len(data)
-        if self.endpoint.kind == "udpin" and addr != self._remote:
-            # reply to the sender; once locked to a peer, only a datagram carrying its messages moves us
-            if self._remote is None or self.peer_system is None:
-                self._remote = addr
+        peer = self.peer_address
+        if peer is not None and addr != peer:
+            st.rx_foreign += 1
+            st.dg_foreign += 1
+            return
+        if self.endpoint.kind == "udpin" and peer is None:
+            self._remote = addr              # reply to whoever talks to us until the autopilot is found
         parser = self._rx
         try:
             msgs = parser.parse_buffer(data)
+            bad = len(parser.buf) - parser.buf_index > 0 or not msgs    # a truncated packet left bytes behind
         except Exception:          # pymavlink raises on some malformed input despite robust_parsing
-            msgs = None
-            st.rx_bad += 1
-        if len(parser.buf) - parser.buf_index > 0:
-            # a truncated packet left bytes behind: count it and start the next datagram clean
-            st.rx_bad += 1
-            self._rx = self._new_parser()
+            msgs, bad = None, True
+        if bad:
+            self._reset_parser()
         if msgs:
-            self._deliver(msgs, t_rx_ns)
+            for m in msgs:
+                if m._header.msgId == _BAD_DATA:
+                    if self.signing is not None and m.reason == "Invalid signature":
+                        continue
+                    bad = True
+                    break
+        if bad:
+            st.rx_bad += 1
+            st.dg_bad += 1
+            if self.signing is not None:
+                self.signing.take_rejection()
+            return
+        self._addr = addr
+        outcome = self._deliver(msgs, t_rx_ns)
+        self._addr = None
+        if outcome == 0:
+            st.dg_ok += 1
+        elif outcome == 1:
+            st.dg_ignored += 1
+        elif outcome == 2:
+            st.dg_foreign += 1
+        else:
+            st.dg_rejected += 1
 
     def _receive_stream(self, data: bytes, t_rx_ns: int) -> None:
-        """Serial: a byte stream, packets may span reads."""
-        self.stats.rx_bytes += len(data)
+        """Serial: a byte stream, packets may span reads; malformed packets are dropped one by one."""
+        st = self.stats
+        st.rx_datagrams += 1
+        st.rx_bytes += len(data)
         try:
             msgs = self._rx.parse_buffer(data)
         except Exception:
-            self.stats.rx_bad += 1
-            self._rx = self._new_parser()
+            st.rx_bad += 1
+            st.dg_bad += 1
+            self._reset_parser()
             return
         if msgs:
-            self._deliver(msgs, t_rx_ns)
+            good = []
+            for m in msgs:
+                if m._header.msgId == _BAD_DATA and not (self.signing is not None
+                                                         and m.reason == "Invalid signature"):
+                    st.rx_bad += 1
+                else:
+                    good.append(m)
+            outcome = self._deliver(good, t_rx_ns)
+            st.dg_ok += outcome == 0
+            st.dg_ignored += outcome == 1
+            st.dg_foreign += outcome == 2
+            st.dg_rejected += outcome == 3
+        else:
+            st.dg_ignored += 1
 
-    def _deliver(self, msgs: list, t_rx_ns: int) -> None:
+    def _deliver(self, msgs: list, t_rx_ns: int) -> int:
+        """Deliver the peer's good messages; the datagram's outcome: 0 ok, 1 ignored, 2 foreign, 3 rejected."""
         st = self.stats
+        outcome = 1
+        peer_sys, peer_comp = self.peer_system, self.peer_component
         for m in msgs:
-            if m.get_type() == "BAD_DATA":
-                st.rx_bad += 1
+            h = m._header
+            mid = h.msgId
+            if mid == _BAD_DATA:                 # refused by signing (malformed ones never get here)
+                r = self.signing.take_rejection()
+                reason = r.reason if r is not None else "unsigned"
+                if reason == "unsigned":
+                    st.rx_unsigned += 1
+                elif reason == "replay":
+                    st.rx_replay += 1
+                else:
+                    st.rx_bad_signature += 1
+                outcome = 3
                 continue
-            if self.peer_system is not None and m.get_srcSystem() != self.peer_system:
+            if mid not in _KNOWN_IDS:            # MAVLink_unknown (id -2): not checked, not delivered
+                st.rx_unknown += 1
+                continue
+            if peer_sys is not None and (h.srcSystem != peer_sys or h.srcComponent != peer_comp):
                 st.rx_foreign += 1
+                if outcome < 2:
+                    outcome = 2
                 continue
+            if h.incompat_flags & 1 and self.signing is None:
+                self.peer_signs = True
             st.rx_messages += 1
+            if outcome == 1:
+                outcome = 0
             try:
                 self.on_message(m, t_rx_ns)
             except Exception:      # a handler bug must surface, but not kill the receive path silently
                 import traceback
                 traceback.print_exc()
+        return outcome
 
 
 class _Protocol(asyncio.DatagramProtocol):
@@ -269,4 +388,3 @@ class _Protocol(asyncio.DatagramProtocol):
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable when the autopilot is not up yet: not fatal, the heartbeat wait times out
         self.link.stats.tx_errors += 1
-

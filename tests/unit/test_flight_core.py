@@ -10,13 +10,13 @@ from pymavlink.dialects.v20 import common as mav
 
 from offboard.commands.fly import prepare
 from offboard.flight import (LAND, PRESTREAM, TAKEOFF, TOUCHDOWN, TRACK, FlightCore, StateAssembler,
-                             check_limits, leg_speed)
+                             StateCheck, check_limits, leg_speed)
 from offboard.flightlog import COLUMNS, FlightLog, read_log
 from offboard.frames import euler_to_quat
 from offboard.control.types import VehicleState
 from offboard.link.autopilots import PX4, ArduPilot, attitude_to_rates, detect, result_name
 from offboard.link.transport import Endpoint, LinkError, MavlinkLink, parse_url
-from offboard.settings import SafetySettings, load_mission
+from offboard.settings import SafetySettings, StateCheckSettings, load_mission
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -72,8 +72,13 @@ def test_state_assembler_pairs_by_time():
     assert st.t_s == pytest.approx(0.010) and st.position_ned_m[2] == -3
     assert sa.position(200, (1, 2, -3), (0, 0, 0)) is None               # attitude 190 ms old
     assert sa.position(10, (math.nan, 0, 0), (0, 0, 0)) is None
-    sa.attitude(20, (math.nan, 0, 0, 0), (0, 0, 0))                       # ignored
-    assert sa.position(20, (0, 0, 0), (0, 0, 0)) is not None
+    assert "non-finite position" in sa.reason
+    sa.attitude(20, (math.nan, 0, 0, 0), (0, 0, 0))                       # a bad attitude makes the sample bad
+    assert sa.position(20, (0, 0, 0), (0, 0, 0)) is None and "non-finite attitude" in sa.reason
+    sa.attitude(30, (1.1, 0, 0, 0), (0, 0, 0))
+    assert sa.position(30, (0, 0, 0), (0, 0, 0)) is None and "not unit" in sa.reason
+    sa.attitude(40, (1.0, 0, 0, 1e-4), (0, 0, 0))
+    assert sa.position(40, (0, 0, 0), (0, 0, 0)) is not None and sa.reason is None
 
 
 def _state(p, q=(1.0, 0, 0, 0), v=(0, 0, 0), t=0.0):
@@ -143,17 +148,98 @@ def test_core_phases_follow_autopilot_time(core):
     assert res.phase_done == LAND and core.phase == TOUCHDOWN and res.message.thrust == 0.0
 
 
+def _row(**kw):
+    row = [0.0] * len(COLUMNS)
+    for k in ("time_boot_ms", "rx_messages", "rx_bad", "rx_foreign", "rx_rejected", "tx_messages", "tx_errors",
+              "bad_samples"):
+        row[COLUMNS.index(k)] = 0
+    row[COLUMNS.index("phase")] = "track"
+    row[COLUMNS.index("event")] = ""
+    for k, v in kw.items():
+        row[COLUMNS.index(k)] = v
+    return row
+
+
 def test_flight_log_survives_a_cut_row(tmp_path):
     log = FlightLog(tmp_path / "f.csv")
-    row = [0.0] * len(COLUMNS)
-    row[COLUMNS.index("phase")] = "track"
     for _ in range(3):
-        log.write(row)
+        log.write(_row())
+    log.write(_row(phase="handover", event="handover: why, with a comma\nand a line break"))
     log.close()
-    with open(tmp_path / "f.csv", "a") as f:
-        f.write("1.0,2.0,3")                    # a row cut by SIGKILL
+    full = (tmp_path / "f.csv").read_text()
     cols, phases, cut = read_log(tmp_path / "f.csv")
-    assert cut == 1 and phases == ["track"] * 3 and len(cols["x_m"]) == 3
+    assert cut == 0 and phases == ["track"] * 3 + ["handover"]
+    assert cols["_events"] == [(3, "handover: why; with a comma and a line break")]
+    # a row cut by SIGKILL: any prefix of a row without its line end
+    last = full.rstrip("\n").rsplit("\n", 1)[1]
+    for n in (1, 10, len(last) - 1, len(last)):
+        (tmp_path / "g.csv").write_text(full + last[:n])
+        cols, phases, cut = read_log(tmp_path / "g.csv")
+        assert cut == 1 and len(phases) == 4 and len(cols["x_m"]) == 4, n
+
+
+def test_flight_log_fsyncs_in_the_background(tmp_path):
+    log = FlightLog(tmp_path / "f.csv", fsync_period_s=0.05)
+    log.write(_row(x_m=1.5, time_boot_ms=12345678901))
+    import time
+    t_end = time.monotonic() + 2.0
+    while log.syncs == 0 and time.monotonic() < t_end:
+        time.sleep(0.01)
+    assert log.syncs >= 1                     # rows reached the disk without close()
+    log.write(_row(x_m=None))                 # an unexpected value type takes the slow path, still one row
+    log.close()
+    cols, _, cut = read_log(tmp_path / "f.csv")
+    assert cut == 0 and cols["x_m"][0] == 1.5 and cols["time_boot_ms"][0] == 12345678901
+    assert math.isnan(cols["x_m"][1])
+
+
+def test_state_check_bounds():
+    chk = StateCheck(StateCheckSettings())
+    assert chk.check(_state([0, 0, -1], v=(1, 0, 0), t=0.0)) is None
+    assert chk.check(_state([0.01, 0, -1], v=(1, 0, 0), t=0.01)) is None
+    assert "position jump" in chk.check(_state([5.0, 0, -1], v=(1, 0, 0), t=0.02))
+    assert "velocity jump" in chk.check(_state([0.02, 0, -1], v=(9, 0, 0), t=0.02))
+    assert "speed" in chk.check(_state([0.02, 0, -1], v=(40, 0, 0), t=0.02))
+    # judged against the last good sample: after a lost stretch the bounds widen with the time since it
+    assert chk.check(_state([0.51, 0, -1], v=(1, 0, 0), t=0.5)) is None
+    chk.reset("estimator reset (ODOMETRY reset_counter 0 -> 1)")
+    assert "estimator reset" in chk.check(_state([0.52, 0, -1], v=(1, 0, 0), t=0.51))
+    assert chk.check(_state([0.53, 0, -1], v=(1, 0, 0), t=0.52)) is None
+
+
+def test_core_holds_the_last_setpoint_then_fails(core):
+    core.enter(PRESTREAM, 0.0)
+    core.plan.start_takeoff(np.zeros(3), 0.0)
+    core.enter(TAKEOFF, 0.0)
+    good = core.tick(_state([0, 0, -0.5], t=1.0))
+    q = list(good.message.q)
+    for i, t in enumerate((1.01, 1.1, 1.3)):
+        res = core.hold(t, "position jump")
+        assert res.held and res.failed is None
+        assert res.message is good.message and res.message.time_boot_ms == round(t * 1000)
+        assert list(res.message.q) == q
+    res = core.hold(1.32, "position jump")
+    assert res.failed is not None and "0.31 s" in res.failed and res.message is None
+    # a good sample ends the bad run
+    core.tick(_state([0, 0, -0.5], t=1.33))
+    assert core.bad_since is None and core.hold(1.34, "x").failed is None
+
+
+def test_observer_estimate_is_bounded_and_finite_under_wild_states(core):
+    """Whatever the states do, d_hat stays finite and within d_max per channel."""
+    rng = np.random.default_rng(3)
+    core.plan.start_takeoff(np.zeros(3), 0.0)
+    core.enter(TRACK, 0.0)
+    d_max = np.asarray(core.mission.controller.observer.d_max)
+    for i in range(400):
+        p = rng.normal(0, 5, 3)
+        v = rng.normal(0, 10, 3)
+        q = euler_to_quat(*rng.uniform(-1.2, 1.2, 3))
+        res = core.tick(_state(p, q=q, v=v, t=0.01 * (i + 1)))
+        if res.out is None:
+            continue
+        d = np.asarray(res.out.d_hat)
+        assert np.all(np.isfinite(d)) and np.all(np.abs(d) <= d_max + 1e-9)
 
 
 def test_link_counts_bad_and_foreign_packets():
