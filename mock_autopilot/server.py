@@ -430,9 +430,7 @@ class MockAutopilot:
             plant_step()
             t = self.t_us = self.t_us + dt
             if t >= self._next_release_us:
-                self._release_due()
-                if stop_at_sample and self._sample_sent:
-                    return
+                self._release_due()               # delayed datagrams first: a setpoint due now acts now
             if t >= self._next_tick_us:
                 self._next_tick_us += int(TICK_S * 1e6)
                 self.commander.tick(t * 1e-6)
@@ -440,8 +438,8 @@ class MockAutopilot:
                     self._flush_outbox()
             if t >= self._next_stream_us:
                 self._run_streams()
-                if stop_at_sample and self._sample_sent:
-                    return
+            if stop_at_sample and self._sample_sent:
+                return
 
     # --- streams --------------------------------------------------------------------------------------------
 

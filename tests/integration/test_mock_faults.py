@@ -1,0 +1,144 @@
+"""Link fault injection in the mock (real UDP): lockstep flights under loss/delay/jitter are deterministic per
+seed, a blackout triggers the offboard-loss failsafe at COM_OF_LOSS_T of simulated time, the CLI reports the
+fault statistics, and faults act in mock time in real-time mode too."""
+from __future__ import annotations
+
+import asyncio
+import subprocess
+import sys
+
+from pymavlink.dialects.v20 import common as mav
+
+from hover_peer import open_pair
+from mock_autopilot.faults import FaultSettings
+from mock_peer import Peer
+
+CMD = [sys.executable, "-m", "mock_autopilot"]
+FAULTS = dict(loss=0.2, delay_ms=20.0, jitter_ms=10.0)
+
+
+async def _fly(faults: FaultSettings | None, n: int = 900, seed: int = 3):
+    mock, peer, hp = await open_pair(dict(seed=seed, faults=faults), n)
+    try:
+        await asyncio.wait_for(hp.done, 60)
+        return hp, mock
+    finally:
+        peer.close()
+        await mock.stop()
+
+
+async def test_lockstep_under_loss_delay_jitter_is_deterministic():
+    f = FaultSettings(seed=11, **FAULTS)
+    hp1, mock1 = await _fly(f)
+    hp2, mock2 = await _fly(f)
+    assert hp1.log == hp2.log and hp1.acks == hp2.acks            # same seeds -> the same flight, bit for bit
+    st = mock1.stats
+    assert st.summary() == mock2.stats.summary()
+    for d in ("rx", "tx"):
+        c = st.faults[d]
+        assert 0.15 < c.kinds["loss"] / c.entered < 0.25, c.summary()
+        assert c.kinds["delayed"] == c.passed                     # 20 +- 10 ms: every datagram is late
+    assert mock1.gate.timeouts == 0 and st.lockstep_skipped == 0  # the gate never waited in vain
+    assert st.lockstep_not_expected == 0                          # jitter keeps each stream in order
+    # it flew: OFFBOARD, armed, hovering near 2 m despite ~40 ms round trip and 20 % loss each way
+    assert mock1.commander.armed and mock1.commander.mode.name == "OFFBOARD"
+    z = [r[4] for r in hp1.log[-100:]]
+    assert all(-2.6 < v < -1.4 for v in z), (min(z), max(z))
+    # samples the mock awaited were answered; lost samples were simply not awaited (no stall)
+    assert mock1.gate.answers > 0.6 * len(hp1.log)
+    hp3, _ = await _fly(FaultSettings(seed=12, **FAULTS))
+    assert hp3.log != hp1.log                                      # the fault seed matters
+
+
+async def test_lockstep_with_duplicates_and_reordering_completes():
+    f = FaultSettings(seed=5, loss=0.05, delay_ms=5.0, jitter_ms=2.0, duplicate=0.1, reorder=0.1)
+    hp1, mock1 = await _fly(f, n=600)
+    hp2, _ = await _fly(f, n=600)
+    assert hp1.log == hp2.log
+    st = mock1.stats
+    assert st.faults["tx"].kinds["duplicated"] > 0 and st.faults["tx"].kinds["reordered"] > 0
+    assert st.faults["rx"].kinds["duplicated"] > 0 and st.faults["rx"].kinds["reordered"] > 0
+    assert st.lockstep_not_expected > 0                            # overtaken samples were not awaited
+    assert mock1.gate.timeouts == 0
+    assert mock1.commander.armed
+
+
+async def test_blackout_triggers_offboard_loss_failsafe_in_sim_time():
+    start_s, dur_s = 3.0, 3.0
+    f = FaultSettings(blackouts_s=((start_s, dur_s),), seed=1)
+    mock, peer, hp = await open_pair(dict(faults=f), 10 ** 9)
+    try:
+        while mock.t_s < start_s + dur_s + 0.5:
+            await asyncio.sleep(0.05)
+        ev = [t for t, text in mock.commander.events if text.startswith("Failsafe activated")]
+        assert ev, mock.commander.events
+        # the last setpoint acted at the last sample before the blackout (4 ms grid); COM_OF_LOSS_T = 1 s
+        assert abs(ev[0] - (start_s + 1.0)) <= 0.1, ev
+        assert mock.commander.mode.name in ("HOLD", "LAND")
+        st = mock.stats
+        assert st.faults["tx"].kinds["blackout"] > 0 and st.faults["rx"].kinds["loss"] == 0
+        assert mock.gate.timeouts == 0                             # nothing was awaited during the blackout
+        # after the blackout the peer sees the mode change in the heartbeat
+        await peer.wait("HEARTBEAT", lambda m: m.custom_mode == (4 << 16) | (3 << 24), timeout=10, since=0)
+        assert [k for k, mode, _ in hp.modes if mode == (4 << 16) | (3 << 24)]
+    finally:
+        peer.close()
+        await mock.stop()
+
+
+async def test_realtime_faults_act_in_mock_time():
+    """Real-time mode: tx delay of 300 ms mock time at speed 1; an ACK comes no sooner than that."""
+    from mock_autopilot.server import MockAutopilot, MockOptions
+    f = FaultSettings(delay_ms=300.0, seed=2, directions="tx")
+    mock = MockAutopilot(MockOptions(bind=("127.0.0.1", 0), remote=None, speed=1.0, faults=f))
+    await mock.start()
+    try:
+        peer = await Peer.open(mock.address)
+        peer.send(peer.mav.heartbeat_encode(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+        await peer.wait("HEARTBEAT", timeout=5)
+        t_cmd = mock.t_us
+        since = len(peer.msgs)
+        peer.send(peer.mav.command_long_encode(1, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0))
+        await peer.wait("COMMAND_ACK", since=since, timeout=5)
+        assert mock.t_us - t_cmd >= 300_000 - 4000                 # released at +300 ms of mock time
+        att = [m for m in peer.msgs if m.get_type() == "ATTITUDE"]
+        assert att and mock.t_us // 1000 - att[-1].time_boot_ms >= 250   # everything is ~300 ms old
+        peer.close()
+    finally:
+        await mock.stop()
+
+
+async def test_cli_fault_flags_and_exit_summary():
+    proc = await asyncio.create_subprocess_exec(
+        *CMD, "--bind", "127.0.0.1:0", "--no-remote", "--speed", "4", "--loss", "0.3", "--delay-ms", "20",
+        "--jitter-ms", "5", "--duplicate", "0.2", "--reorder", "0.2", "--blackout", "100:1", "--fault-seed", "9",
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+    try:
+        line = (await asyncio.wait_for(proc.stdout.readline(), 20)).decode()
+        port = int(line.rsplit(":", 1)[1])
+        line2 = (await asyncio.wait_for(proc.stdout.readline(), 5)).decode()
+        assert "link faults (both): loss 0.3, delay 20 ms" in line2 and "(100.0, 1.0)" in line2
+        peer = await Peer.open(("127.0.0.1", port))
+        for _ in range(40):
+            peer.send(peer.mav.heartbeat_encode(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+            await asyncio.sleep(0.02)
+        await peer.wait("HEARTBEAT", timeout=5, since=0)
+        await asyncio.sleep(0.3)
+        peer.close()
+        proc.send_signal(2)
+        out, err = await asyncio.wait_for(proc.communicate(), 10)
+    finally:
+        if proc.returncode is None:
+            proc.kill()
+            await proc.wait()
+    out = out.decode()
+    assert proc.returncode == 0 and "Traceback" not in err.decode(), err.decode()
+    summary = [ln for ln in out.splitlines() if "stopped at" in ln][0]
+    assert "faults rx: 40 in, lost" in summary and "faults tx:" in summary and "duplicated" in summary
+
+
+def test_cli_bad_fault_flags():
+    for args, needle in ((["--loss", "1.5"], "--loss"), (["--blackout", "5"], "START_S:DURATION_S"),
+                         (["--delay-ms", "-1"], "--delay-ms"), (["--fault-direction", "up"], "invalid choice")):
+        r = subprocess.run(CMD + args + ["--bind", "127.0.0.1:0"], capture_output=True, text=True, timeout=30)
+        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and needle in r.stderr, r.stderr
