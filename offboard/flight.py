@@ -51,6 +51,7 @@ STREAMING = (PRESTREAM, TAKEOFF, TRACK, LAND, TOUCHDOWN)
 FLYING = (TAKEOFF, TRACK, LAND)
 
 EXIT_OK, EXIT_FAILED, EXIT_HANDOVER, EXIT_SIGINT, EXIT_SIGTERM = 0, 1, 3, 130, 143
+COMMAND_TRIES = 3                 # a COMMAND_LONG is sent up to this often within timeouts.command_s
 ATTITUDE_MATCH_S = 0.05           # attitude sample used with a position sample at most this far apart
 LANDED_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
 
@@ -114,9 +115,10 @@ class StateAssembler:
 
 
 class StateCheck:
-    """Plausibility of each state sample against the last good one (pure): speed, velocity change and position
-    against the prediction from the last good sample, within the bounds of `StateCheckSettings`; an estimator
-    reset announced by the autopilot (`reset()`) makes the next sample bad."""
+    """Plausibility of each state sample against the last good one (pure): speed, velocity change (a sudden
+    slow-down to rest, as at touchdown, is allowed) and position against the prediction from the last good
+    sample, within the bounds of `StateCheckSettings`; an estimator reset announced by the autopilot (`reset()`)
+    makes the next sample bad."""
 
     def __init__(self, settings) -> None:
         self.s = settings
@@ -147,7 +149,10 @@ class StateCheck:
                 a = s.max_acceleration_m_s2
                 dv = st.velocity_ned_m_s - g.velocity_ned_m_s
                 dv_n = math.sqrt(float(dv @ dv))
-                if dv_n > s.velocity_tolerance_m_s + a * dt:
+                gv = g.velocity_ned_m_s
+                g_speed = math.sqrt(float(gv @ gv))
+                stop = g_speed if speed < g_speed else 0.0      # a sudden stop (touchdown, impact) is physical
+                if dv_n > s.velocity_tolerance_m_s + a * dt + stop:
                     return f"velocity jump of {dv_n:.2f} m/s in {dt:.3f} s"
                 pred = g.position_ned_m + 0.5 * dt * (g.velocity_ned_m_s + st.velocity_ned_m_s)
                 e = st.position_ned_m - pred
@@ -566,10 +571,13 @@ class FlightRunner:
         if m.get_srcComponent() != self.target[1]:
             return
         self.last_hb_wall = time.monotonic()
-        self.custom_mode = m.custom_mode
-        self.armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-        in_off = self.autopilot.in_offboard(m.custom_mode)
         core = self.core
+        armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        if core is not None and core.phase == HANDOVER and (m.custom_mode != self.custom_mode or armed != self.armed):
+            self._event(f"autopilot: {self.autopilot.mode_name(m.custom_mode)}, {'armed' if armed else 'disarmed'}")
+        self.custom_mode = m.custom_mode
+        self.armed = armed
+        in_off = self.autopilot.in_offboard(m.custom_mode)
         if core is not None and self.offboard_seen and not in_off and core.phase in STREAMING:
             self._handover(f"the autopilot is now in {self.autopilot.mode_name(m.custom_mode)} "
                            f"(pilot or failsafe took over); our setpoints stopped", EXIT_HANDOVER)
@@ -577,17 +585,44 @@ class FlightRunner:
             if not fut.done() and pred(m):
                 fut.set_result(m)
 
+    def _event(self, text: str) -> None:
+        """Say it and put it in the log (on a row with the last state)."""
+        self.say(f"offboard: {text}")
+        if self.last_state is not None and self.core is not None:
+            self._log_row(self.last_state, TickResult(), event=text)
+
+    def _link_hint(self) -> str:
+        """Why the autopilot may not be hearing us / we not hearing it (signing), for error messages."""
+        st, link = self.link.stats, self.link
+        if link.signing is None and link.peer_signs:
+            return ("; the autopilot signs its messages: it ignores unsigned commands, fly with --signing-key "
+                    "and the autopilot's key")
+        if st.rx_rejected:
+            return (f"; {st.rx_rejected} messages from the autopilot refused by signing ({st.rx_bad_signature} bad "
+                    f"signature, {st.rx_unsigned} unsigned, {st.rx_replay} replayed): does the autopilot use "
+                    f"this signing key?")
+        return ""
+
+    async def _watch_after_handover(self, message: str) -> str:
+        """After a hand-over: keep listening and logging (no setpoints) until the autopilot has disarmed the
+        vehicle or safety.handover_watch_s (wall clock) passed; the message then says what the autopilot did."""
+        limit = self.ms.safety.handover_watch_s
+        t_end = time.monotonic() + limit
+        while self.armed and time.monotonic() < t_end:
+            await asyncio.sleep(0.05)
+        ap = self.autopilot
+        mode = ap.mode_name(self.custom_mode) if ap is not None else "?"
+        if not self.armed:
+            return f"{message}; then the autopilot ({mode}) landed and disarmed the vehicle"
+        return f"{message}; the vehicle is with the autopilot: {mode}, armed"
+
     def _fresh(self, t_s: float) -> bool:
-        """False for a sample not newer than the newest one (duplicated or reordered on the way); the newest one
-        again (a lockstep autopilot re-sends a sample it got no answer to) is answered again."""
+        """False for a sample not newer than the newest one (duplicated or reordered on the way)."""
         last = self._last_sample_t
         if last is not None and t_s <= last:
-            if t_s == last:
-                if self._answer is None:         # not answered (before the flight core existed): take it again
-                    return True
-                self.link.send(self._answer)
-                return False
-            self.stale_samples += 1
+            if t_s == last and self._answer is None and self.core is not None and self.core.phase in STREAMING:
+                return True                      # re-sent while we were connecting (not answered yet): take it
+            self.stale_samples += 1              # never answer a sample twice, nor an older one (lockstep rule)
             return False
         self._last_sample_t = t_s
         self._answer = None
@@ -624,9 +659,16 @@ class FlightRunner:
             self._answer = message
 
     def _on_state(self, st: VehicleState, t_rx_ns: int) -> None:
+        prev = self._last_sample_t
         if not self._fresh(st.t_s):
             return
         self.last_sample_wall = time.monotonic()
+        core = self.core
+        if prev is not None and core is not None and core.phase in STREAMING and \
+                st.t_s - prev > self.ms.safety.telemetry_timeout_s:
+            self._handover(f"telemetry lost: no state sample for {st.t_s - prev:.2f} s of autopilot time (limit "
+                           f"{self.ms.safety.telemetry_timeout_s:g} s); our setpoints stopped, the vehicle is left "
+                           f"to the autopilot's failsafe", EXIT_HANDOVER)
         reason = self.check.check(st)
         if reason is not None:
             self._last_sample_t = None          # let _on_bad_sample take it
@@ -731,12 +773,18 @@ class FlightRunner:
         fut = loop.create_future()
         self._acks[cmd.command] = fut
         t_sent = time.monotonic()
-        self._send_soon(cmd.message(*self.target))
+        tries = COMMAND_TRIES
         try:
-            result = await asyncio.wait_for(fut, self.ms.timeouts.command_s)
-        except asyncio.TimeoutError:
-            raise FlightError(f"{what}: no COMMAND_ACK from the autopilot within {self.ms.timeouts.command_s:g} s"
-                              ) from None
+            for confirmation in range(tries):     # a lost command or ACK is sent again (confirmation + 1)
+                self._send_soon(cmd.message(*self.target, confirmation))
+                try:
+                    result = await asyncio.wait_for(asyncio.shield(fut), self.ms.timeouts.command_s / tries)
+                    break
+                except asyncio.TimeoutError:
+                    continue
+            else:
+                raise FlightError(f"{what}: no COMMAND_ACK from the autopilot within "
+                                  f"{self.ms.timeouts.command_s:g} s ({tries} tries)" + self._link_hint())
         finally:
             self._acks.pop(cmd.command, None)
         if check and result != mavlink.MAV_RESULT_ACCEPTED:
@@ -848,11 +896,15 @@ class FlightRunner:
             await asyncio.sleep(0.25)
 
     async def _heartbeats(self) -> None:
+        n = 0
         while True:
             if self.link.connected:
                 self.link.send(mavlink.MAVLink_heartbeat_message(
                     mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
                     mavlink.MAV_STATE_ACTIVE, 3))
+            n += 1
+            if n % 10 == 0:
+                self._save_signing()
             await asyncio.sleep(1.0)
 
     def _on_signal(self, signum: int) -> None:
@@ -895,7 +947,7 @@ class FlightRunner:
             st = await asyncio.wait_for(self._first_sample, ms.timeouts.telemetry_s)
         except asyncio.TimeoutError:
             raise FlightError(f"no ATTITUDE_QUATERNION + LOCAL_POSITION_NED from the autopilot within "
-                              f"{ms.timeouts.telemetry_s:g} s") from None
+                              f"{ms.timeouts.telemetry_s:g} s" + self._link_hint()) from None
         if self.armed:
             raise FlightError("the vehicle is already armed: land and disarm it before starting a mission")
         self.last_state = st
@@ -1017,6 +1069,8 @@ class FlightRunner:
             code, message = exc.code, str(exc)
             if code in (EXIT_SIGINT, EXIT_SIGTERM) and self._signal is not None:
                 message = await self._land_after_signal(message)
+            elif code == EXIT_HANDOVER:
+                message = await self._watch_after_handover(message)
         except Exception as exc:      # a bug: still hand over and close the log
             code, message = EXIT_FAILED, f"internal error: {exc!r}"
             self._handover(message, EXIT_FAILED)
@@ -1036,9 +1090,20 @@ class FlightRunner:
             if self.log is not None:
                 self.log.close()
             self.link.close()
+            self._save_signing()
         series = self.track.series(self.ms.law, self.ms.output)
-        return FlightResult(code, message, series, self.link.stats.as_dict(), self.log_path,
-                            self.log.rows if self.log else 0)
+        link = self.link.stats.as_dict()
+        link["bad_samples"], link["stale_samples"] = self.bad_samples, self.stale_samples
+        return FlightResult(code, message, series, link, self.log_path, self.log.rows if self.log else 0)
+
+    def _save_signing(self) -> None:
+        """Persist the signing timestamp (a restart must never look like a replay)."""
+        if self.signing is None:
+            return
+        try:
+            self.signing.save()
+        except OSError as exc:
+            self.say(f"offboard: warning: cannot save the signing timestamp: {exc.strerror or exc}")
 
     async def _race(self, coro) -> None:
         """Run coro until it finishes or an abort (handover, signal) arrives; an abort raises its FlightError."""

@@ -304,6 +304,8 @@ class SafetySettings:
                                       min=0.5, max=60.0)
     breach_action: Literal["land", "hold"] = spec(
         "", "what to ask the autopilot for after a geofence, tilt or altitude breach", "land")
+    handover_watch_s: float = spec("s", "after handing the vehicle to the autopilot, keep logging (no setpoints) "
+                                   "until it has disarmed or this much wall time passed", 3.0, min=0.0, max=600.0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -322,7 +324,7 @@ class StateCheckSettings:
     velocity_tolerance_m_s: float = spec("m/s", "velocity change allowed on top of the acceleration bound", 0.5,
                                          min=0.01, max=100.0)
     max_rate_deg_s: float = spec("deg/s", "largest plausible body rate", 2000.0, min=10.0, max=10000.0)
-    quaternion_tolerance: float = spec("-", "largest allowed | |q| - 1 | of the attitude quaternion", 0.01,
+    quaternion_tolerance: float = spec("-", "largest allowed deviation of the attitude quaternion's norm from 1", 0.01,
                                        min=1e-6, max=0.5)
 
 
@@ -407,9 +409,6 @@ class MissionSettings:
                                       None)
     signing_allow_unsigned: tuple[str, ...] = spec("", "message types accepted unsigned while signing is on",
                                                    ["HEARTBEAT", "RADIO_STATUS"])
-    retake_control: bool = spec("", "after the autopilot's offboard-loss failsafe took over, re-enter "
-                                "OFFBOARD / GUIDED once telemetry is back (never after a pilot's mode change)",
-                                False)
 
     def __post_init__(self) -> None:
         from .mavsign import message_ids     # late: pymavlink is only needed by missions

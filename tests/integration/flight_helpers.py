@@ -61,12 +61,16 @@ def free_udp_port() -> int:
 
 class UdpRelay:
     """A real UDP relay between offboard (connects to `port`) and the mock (at `upstream`). Setting
-    `drop_downlink` drops everything the mock sends to offboard: a one-way telemetry loss on the wire."""
+    `drop_downlink` drops everything the mock sends to offboard: a one-way telemetry loss on the wire.
+    `mutate(data) -> data | None` (optional) rewrites each downlink datagram; `inject(data)` sends a datagram to
+    offboard from the relay's address (the autopilot's, as offboard sees it)."""
 
-    def __init__(self, upstream: tuple[str, int]) -> None:
+    def __init__(self, upstream: tuple[str, int], mutate=None) -> None:
         self.upstream = upstream
         self.drop_downlink = False
         self.dropped = 0
+        self.forwarded = 0
+        self.mutate = mutate
         self._client: tuple | None = None
         self._front = self._back = None
 
@@ -85,6 +89,11 @@ class UdpRelay:
                 if relay.drop_downlink:
                     relay.dropped += 1
                 elif relay._client is not None:
+                    if relay.mutate is not None:
+                        data = relay.mutate(data)
+                        if data is None:
+                            return
+                    relay.forwarded += 1
                     relay._front.sendto(data, relay._client)
 
         self._front, _ = await loop.create_datagram_endpoint(Front, local_addr=("127.0.0.1", 0))
@@ -94,6 +103,9 @@ class UdpRelay:
     @property
     def port(self) -> int:
         return self._front.get_extra_info("sockname")[1]
+
+    def inject(self, data: bytes) -> None:
+        self._front.sendto(data, self._client)
 
     def close(self) -> None:
         self._front.close()
@@ -136,3 +148,49 @@ async def wait_until(pred, timeout_s: float, what: str, step_s: float = 0.01) ->
 
 def altitude_m(mock) -> float:
     return -float(mock.plant.dynamics.position_tuple[2])
+
+
+def key_file(tmp_path: Path, name: str, key_hex: str) -> Path:
+    """A signing key file with mode 0600 (each side its own file: each persists its own timestamp)."""
+    import os
+    p = tmp_path / name
+    p.write_text(key_hex + "\n")
+    os.chmod(p, 0o600)
+    return p
+
+
+class LpnRewriter:
+    """Relay `mutate` that rewrites the mock's LOCAL_POSITION_NED (re-packed as system 1, component 1) with
+    `change(msg) -> bool` deciding per message (True: it was changed)."""
+
+    def __init__(self, change) -> None:
+        from pymavlink.dialects.v20 import common as mav
+        self.mav_mod = mav
+        self.parser = mav.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.packer = mav.MAVLink(None, 1, 1)
+        self.change = change
+        self.changed = 0
+
+    def __call__(self, data: bytes) -> bytes:
+        p = self.parser
+        msgs = p.parse_buffer(data) or []
+        if len(msgs) != 1 or msgs[0].get_type() != "LOCAL_POSITION_NED":
+            return data
+        m = msgs[0]
+        if not self.change(m):
+            return data
+        self.changed += 1
+        self.packer.seq = m.get_seq()
+        return m.pack(self.packer)
+
+
+def start_runner(mission, connect: str, signing=None, log_path: str | None = None, say=lambda s: None):
+    """(runner, task): a FlightRunner flying `mission` in this event loop (the test can read runner.link)."""
+    import asyncio
+    from offboard.commands.fly import prepare
+    from offboard.flight import FlightRunner
+    ctrl, traj, hover = prepare(mission)
+    runner = FlightRunner(mission, ctrl, traj, connect, log_path or mission.file.log_path, hover,
+                          say=say, install_signals=False, signing=signing)
+    return runner, asyncio.ensure_future(runner.run())

@@ -200,11 +200,13 @@ def test_state_check_bounds():
     assert "position jump" in chk.check(_state([5.0, 0, -1], v=(1, 0, 0), t=0.02))
     assert "velocity jump" in chk.check(_state([0.02, 0, -1], v=(9, 0, 0), t=0.02))
     assert "speed" in chk.check(_state([0.02, 0, -1], v=(40, 0, 0), t=0.02))
+    assert "velocity jump" in chk.check(_state([0.02, 0, -1], v=(-1, 0, 0), t=0.02))   # a flip
     # judged against the last good sample: after a lost stretch the bounds widen with the time since it
     assert chk.check(_state([0.51, 0, -1], v=(1, 0, 0), t=0.5)) is None
     chk.reset("estimator reset (ODOMETRY reset_counter 0 -> 1)")
     assert "estimator reset" in chk.check(_state([0.52, 0, -1], v=(1, 0, 0), t=0.51))
     assert chk.check(_state([0.53, 0, -1], v=(1, 0, 0), t=0.52)) is None
+    assert chk.check(_state([0.535, 0, -1], v=(0, 0, 0), t=0.53)) is None                # touchdown: a stop
 
 
 def test_core_holds_the_last_setpoint_then_fails(core):
