@@ -110,8 +110,21 @@ class StateAssembler:
         if not math.isfinite(x + y + z + vx + vy + vz):
             self.reason = "non-finite position or velocity"
             return None
+        q = self._q
+        dt = (int(time_boot_ms) - self._t_att_ms) * 1e-3
+        if dt != 0.0:
+            # the attitude is from another sample time (lost or late on the way): carry it to this one with the
+            # body rates, q (x) [1, w dt / 2], normalized
+            p, qr, r = self._rates
+            h = 0.5 * dt
+            bw, bx, by, bz = 1.0, p * h, qr * h, r * h
+            w0, x0, y0, z0 = q
+            qn = (w0 * bw - x0 * bx - y0 * by - z0 * bz, w0 * bx + x0 * bw + y0 * bz - z0 * by,
+                  w0 * by - x0 * bz + y0 * bw + z0 * bx, w0 * bz + x0 * by - y0 * bx + z0 * bw)
+            n = math.sqrt(qn[0] * qn[0] + qn[1] * qn[1] + qn[2] * qn[2] + qn[3] * qn[3])
+            q = np.array((qn[0] / n, qn[1] / n, qn[2] / n, qn[3] / n))
         return VehicleState(time_boot_ms * 1e-3, np.array((x, y, z), dtype=float),
-                            np.array((vx, vy, vz), dtype=float), self._q, self._rates)
+                            np.array((vx, vy, vz), dtype=float), q, self._rates)
 
 
 class StateCheck:
@@ -353,7 +366,9 @@ class FlightCore:
         t = state.t_s
         ph = self.phase
         if ph not in STREAMING:
-            return TickResult()
+            # connecting: answer with the idle setpoint (a lockstep autopilot's clock moves only on answers;
+            # outside OFFBOARD / GUIDED the autopilot does not fly on it)
+            return self.idle_setpoint(state) if ph == CONNECT else TickResult()
         if ph in (PRESTREAM, TOUCHDOWN):
             res = self.idle_setpoint(state)
             if ph == PRESTREAM and not self.prestream_done and t - self.prestream_t0 >= self.ms.timeouts.prestream_s:
@@ -471,6 +486,7 @@ class FlightRunner:
         self.stale_samples = 0                         # duplicated / reordered samples (older than the newest)
         self.bad_samples = 0                           # implausible samples (also before the flight began)
         self.handover_reason: Optional[str] = None
+        self._early: list = []                         # state messages that came before the autopilot's HEARTBEAT
         self.core: Optional[FlightCore] = None
         self.autopilot: Optional[Autopilot] = None
         self.target = (1, 1)
@@ -505,6 +521,7 @@ class FlightRunner:
         mid = m._header.msgId
         if mid == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             if self.autopilot is None:
+                self._early = self._early[-3:] + [m]
                 return
             st = self.assembler.position(m.time_boot_ms, (m.x, m.y, m.z), (m.vx, m.vy, m.vz))
             if st is not None:
@@ -515,6 +532,8 @@ class FlightRunner:
             if self.autopilot is not None:
                 self.assembler.attitude(m.time_boot_ms, (m.q1, m.q2, m.q3, m.q4),
                                         (m.rollspeed, m.pitchspeed, m.yawspeed))
+            else:
+                self._early = self._early[-3:] + [m]
         elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             self._on_heartbeat(m)
         elif self.autopilot is None:          # nothing but the autopilot's HEARTBEAT counts before we found it
@@ -935,6 +954,13 @@ class FlightRunner:
             poke.cancel()
         ap = self.autopilot
         self.say(f"offboard: found {ap.name} (system {self.target[0]}), mode {ap.mode_name(self.custom_mode)}")
+        self.core = FlightCore(self.mission, self.controller, self.plan, self.autopilot, self.target,
+                               self.hover_thrust)
+        # a state sample that came before the HEARTBEAT: answer it now (a lockstep autopilot waits for that)
+        early, self._early = self._early, []
+        for m in early:
+            if (m.get_srcSystem(), m.get_srcComponent()) == self.target:
+                self._on_message(m, time.perf_counter_ns())
         self._first_sample = loop.create_future()
         rate = ms.loop_rate_hz
         for msg_id, hz in ((mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, rate),
@@ -1061,8 +1087,6 @@ class FlightRunner:
                     loop.add_signal_handler(sig, self._on_signal, sig)
             await self._race(self._connect())
             self.log = FlightLog(self.log_path)
-            self.core = FlightCore(self.mission, self.controller, self.plan, self.autopilot, self.target,
-                                   self.hover_thrust)
             tasks.append(asyncio.ensure_future(self._watchdog()))
             await self._race(self._mission())
         except FlightError as exc:

@@ -42,22 +42,49 @@ def demo_mission(scenario, law: str, log_path: Path) -> Mission:
     return Mission(path=scenario.path, file=ms, vehicle=scenario.vehicle, controller=scenario.controller)
 
 
-async def fly_on_mock(scenario, law: str, log_path: Path, say=lambda s: None):
-    """One flight of `law` against a fresh lockstep mock; returns the FlightResult."""
+async def fly_on_mock(scenario, law: str, log_path: Path, say=lambda s: None, duration_s: float | None = None,
+                      **mock_options):
+    """One flight of `law` against a fresh lockstep mock; returns the FlightResult. `duration_s` shortens the
+    spiral; `mock_options` go to MockOptions (e.g. faults=FaultSettings(...))."""
     from mock_autopilot.server import MockAutopilot, MockOptions   # the bundled mock, only here
 
     sf = scenario.file
+    if duration_s is not None:
+        import dataclasses
+        sf = dataclasses.replace(sf, duration_s=duration_s)
+        scenario = dataclasses.replace(scenario, file=sf)
     mission = demo_mission(scenario, law, log_path)
     traj = build_trajectory(sf.trajectory, scenario.path, sf.duration_s)
     check_feasible(traj, sf.trajectory, scenario.vehicle, scenario.controller, sf.duration_s, scenario.path)
     ctrl = build_controller(scenario.vehicle, scenario.controller, law, "attitude", sf.mismatch)
     hover = scenario.vehicle.hover_thrust * sf.mismatch.hover_thrust_scale
-    opts = MockOptions(scenario_path=scenario.path, bind=("127.0.0.1", 0), remote=None, lockstep=True,
-                       physics_dt_s=sf.physics_dt_s)
-    async with MockAutopilot(opts) as mock:
-        runner = FlightRunner(mission, ctrl, traj, f"udpout://127.0.0.1:{mock.port}", str(log_path), hover,
-                              say=say, install_signals=False)
-        return await runner.run()
+    remote, connect = None, None
+    if mock_options.get("faults") is not None:
+        # with link faults the mock must know where we are from its first sample on (it learns a udpout peer's
+        # address only from a datagram that made it through its rx faults, which act in its simulated time):
+        # we listen on a known port and the mock sends there, as PX4 SITL does
+        port = _free_udp_port()
+        remote, connect = ("127.0.0.1", port), f"udpin://127.0.0.1:{port}"
+    opts = MockOptions(scenario_path=scenario.path, bind=("127.0.0.1", 0), remote=remote, lockstep=True,
+                       physics_dt_s=sf.physics_dt_s, **mock_options)
+    if connect is None:
+        async with MockAutopilot(opts) as mock:
+            runner = FlightRunner(mission, ctrl, traj, f"udpout://127.0.0.1:{mock.port}", str(log_path), hover,
+                                  say=say, install_signals=False)
+            return await runner.run()
+    runner = FlightRunner(mission, ctrl, traj, connect, str(log_path), hover, say=say, install_signals=False)
+    task = asyncio.ensure_future(runner.run())
+    while runner.link.local_port == 0 and not task.done():     # listening before the mock's first datagram
+        await asyncio.sleep(0.001)
+    async with MockAutopilot(opts):
+        return await task
+
+
+def _free_udp_port() -> int:
+    import socket
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def run(args: argparse.Namespace) -> int:

@@ -169,3 +169,9 @@ async def test_sigkill_in_flight_autopilot_failsafe_takes_over(tmp_path):
                 await proc.wait()
     cols, phases, cut = read_log(log)                # readable up to the last complete row
     assert cut <= 1 and "track" in phases
+    import subprocess
+    p = subprocess.run([sys.executable, "-m", "offboard", "report", str(log)], capture_output=True, text=True,
+                       cwd=ROOT, timeout=60)                   # and `offboard report` reads it
+    assert p.returncode == 0, p.stderr
+    assert "rmse" in p.stdout.lower() or "RMSE" in p.stdout
+    assert ("incomplete row(s) at the end were skipped" in p.stdout) == (cut == 1)
