@@ -136,7 +136,7 @@ class StateCheck:
     def __init__(self, settings) -> None:
         self.s = settings
         self._max_rate = math.radians(settings.max_rate_deg_s)
-        self.good: Optional[VehicleState] = None
+        self.good: Optional[tuple] = None          # (t_s, position, velocity, speed) of the last good sample
         self._reset: Optional[str] = None
 
     def reset(self, what: str) -> None:
@@ -148,51 +148,51 @@ class StateCheck:
         if self._reset is not None:
             reason, self._reset = self._reset, None
             return reason
-        vx, vy, vz = st.velocity_ned_m_s
+        vx, vy, vz = v = st.velocity_ned_m_s.tolist()
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         if speed > s.max_speed_m_s:
             return f"speed {speed:.1f} m/s beyond the plausible {s.max_speed_m_s:g} m/s"
-        p, q, r = st.rates_frd_rad_s
+        p, q, r = st.rates_frd_rad_s.tolist()
         if max(abs(p), abs(q), abs(r)) > self._max_rate:
             return f"body rate beyond the plausible {s.max_rate_deg_s:g} deg/s"
+        pos = st.position_ned_m.tolist()
         g = self.good
         if g is not None:
-            dt = st.t_s - g.t_s
+            gt, gp, gv, g_speed = g
+            dt = st.t_s - gt
             if dt > 0.0:
                 a = s.max_acceleration_m_s2
-                dv = st.velocity_ned_m_s - g.velocity_ned_m_s
-                dv_n = math.sqrt(float(dv @ dv))
-                gv = g.velocity_ned_m_s
-                g_speed = math.sqrt(float(gv @ gv))
+                dv = math.sqrt((vx - gv[0]) ** 2 + (vy - gv[1]) ** 2 + (vz - gv[2]) ** 2)
                 stop = g_speed if speed < g_speed else 0.0      # a sudden stop (touchdown, impact) is physical
-                if dv_n > s.velocity_tolerance_m_s + a * dt + stop:
-                    return f"velocity jump of {dv_n:.2f} m/s in {dt:.3f} s"
-                pred = g.position_ned_m + 0.5 * dt * (g.velocity_ned_m_s + st.velocity_ned_m_s)
-                e = st.position_ned_m - pred
-                e_n = math.sqrt(float(e @ e))
-                if e_n > s.position_tolerance_m + 0.5 * a * dt * dt:
-                    return f"position jump of {e_n:.2f} m in {dt:.3f} s"
-        self.good = st
+                if dv > s.velocity_tolerance_m_s + a * dt + stop:
+                    return f"velocity jump of {dv:.2f} m/s in {dt:.3f} s"
+                h = 0.5 * dt
+                e = math.sqrt((pos[0] - gp[0] - h * (gv[0] + vx)) ** 2 + (pos[1] - gp[1] - h * (gv[1] + vy)) ** 2
+                              + (pos[2] - gp[2] - h * (gv[2] + vz)) ** 2)
+                if e > s.position_tolerance_m + 0.5 * a * dt * dt:
+                    return f"position jump of {e:.2f} m in {dt:.3f} s"
+        self.good = (st.t_s, pos, v, speed)
         return None
 
 
-def tilt_rad(q: np.ndarray) -> float:
+def tilt_rad(q) -> float:
     """Angle between body z and world z (rad)."""
     w, x, y, z = q
     c = 1.0 - 2.0 * (x * x + y * y)
     return math.acos(max(-1.0, min(1.0, c)))
 
 
-def check_limits(state: VehicleState, home_ned: np.ndarray, safety, phase: str) -> Optional[str]:
-    """The first safety limit the state breaks (a one-line reason), or None."""
-    d = state.position_ned_m - home_ned
-    horiz = math.hypot(d[0], d[1])
-    height = -d[2]
+def check_limits(state: VehicleState, home_ned, safety, phase: str) -> Optional[str]:
+    """The first safety limit the state breaks (a one-line reason), or None. (Scalar math: it runs every tick.)"""
+    px, py, pz = state.position_ned_m.tolist()
+    hx, hy, hz = home_ned.tolist() if isinstance(home_ned, np.ndarray) else home_ned
+    horiz = math.hypot(px - hx, py - hy)
+    height = hz - pz
     if horiz > safety.geofence_radius_m:
         return f"geofence: {horiz:.1f} m from the take-off point (limit {safety.geofence_radius_m:g} m)"
     if height > safety.geofence_max_altitude_m:
         return f"geofence: {height:.1f} m above the take-off point (limit {safety.geofence_max_altitude_m:g} m)"
-    tilt = math.degrees(tilt_rad(state.quaternion))
+    tilt = math.degrees(tilt_rad(state.quaternion.tolist()))
     if tilt > safety.tilt_limit_deg:
         return f"tilt {tilt:.0f} deg exceeds the limit of {safety.tilt_limit_deg:g} deg"
     if phase == TRACK and height < safety.min_altitude_m:
@@ -315,6 +315,10 @@ class FlightCore:
         self.bad_since: Optional[float] = None
         self.bad_reason: Optional[str] = None
         self.bad_samples = 0
+        self._att_msg = None                 # the attitude setpoint message, reused tick after tick
+        self._home_src = None
+        self._home: tuple = (0.0, 0.0, 0.0)
+        self._home_z = 0.0
 
     def hold(self, t_s: float, reason: str) -> TickResult:
         """A bad state sample at t_s: the last good setpoint again, stamped t_s (so a lockstep autopilot moves on),
@@ -365,6 +369,10 @@ class FlightCore:
     def _tick(self, state: VehicleState) -> TickResult:
         t = state.t_s
         ph = self.phase
+        if self.plan.home is not self._home_src:         # a new take-off point (set at arming)
+            self._home_src = self.plan.home
+            self._home = tuple(self.plan.home.tolist())
+            self._home_z = self._home[2]
         if ph not in STREAMING:
             # connecting: answer with the idle setpoint (a lockstep autopilot's clock moves only on answers;
             # outside OFFBOARD / GUIDED the autopilot does not fly on it)
@@ -394,7 +402,7 @@ class FlightCore:
                 self.t_track = tau
         if ph == LAND:
             self.t_track = math.nan
-            height = self.plan.home[2] - state.position_ned_m[2]
+            height = self._home_z - float(state.position_ned_m[2])
             landed = self.landed_state == LANDED_ON_GROUND or (
                 tau >= self.plan.landing_s * 0.5 and height < 0.05 and float(np.linalg.norm(
                     state.velocity_ned_m_s)) < 0.1)
@@ -405,8 +413,8 @@ class FlightCore:
                 return res
             ref = self.plan.landing_reference(tau)
         res = TickResult(reference=ref, phase_done=done)
-        res.breach = check_limits(state, self.plan.home, self.ms.safety, ph)
-        height = self.plan.home[2] - state.position_ned_m[2]
+        res.breach = check_limits(state, self._home, self.ms.safety, ph)
+        height = self._home_z - float(state.position_ned_m[2])
         if height < self.ms.takeoff.liftoff_height_m and ph != TRACK:
             self.controller.reset()        # observer held at zero near the ground (no ground-reaction learning)
         out = self.controller.update(t, state, ref)
@@ -422,9 +430,15 @@ class FlightCore:
             res.message = self.autopilot.rates_setpoint(t_ms, self.target, rates, thrust)
             res.setpoint = (math.nan,) * 4 + (thrust,) + tuple(float(v) for v in rates) + (math.nan,) * 3
         else:
-            q = out.attitude_sp
-            res.message = self.autopilot.attitude_setpoint(t_ms, self.target, q, thrust)
-            res.setpoint = tuple(float(v) for v in q) + (thrust,) + (math.nan,) * 6
+            q = out._attitude_sp                 # the output's float tuple (no array round trip)
+            msg = self._att_msg
+            if msg is None:
+                msg = self._att_msg = self.autopilot.attitude_setpoint(t_ms, self.target, q, thrust)
+            else:                                # one message object, refilled each tick (packed on send)
+                self.autopilot.refill_attitude_setpoint(msg, t_ms, q, thrust)
+            res.message = msg
+            res.setpoint = (q[0], q[1], q[2], q[3], thrust, math.nan, math.nan, math.nan, math.nan, math.nan,
+                            math.nan)
         return res
 
 

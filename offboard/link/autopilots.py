@@ -113,6 +113,12 @@ class Autopilot:
             [float(q_sp[0]), float(q_sp[1]), float(q_sp[2]), float(q_sp[3])], 0.0, 0.0, 0.0,
             self.thrust_to_wire(thrust))
 
+    def refill_attitude_setpoint(self, msg, time_boot_ms: int, q_sp, thrust: float) -> None:
+        """Put a new attitude and thrust into a message made by `attitude_setpoint` (saves building one)."""
+        msg.time_boot_ms = time_boot_ms & 0xFFFFFFFF
+        msg.q = [float(q_sp[0]), float(q_sp[1]), float(q_sp[2]), float(q_sp[3])]
+        msg.thrust = self.thrust_to_wire(thrust)
+
     def rates_setpoint(self, time_boot_ms: int, target: tuple[int, int], rates_frd: np.ndarray, thrust: float):
         return mavlink.MAVLink_set_attitude_target_message(
             time_boot_ms & 0xFFFFFFFF, target[0], target[1], IGNORE_ATTITUDE, [1.0, 0.0, 0.0, 0.0],
