@@ -19,7 +19,7 @@ from ..paths import bundled_config
 from ..build import build_controller, build_trajectory, check_feasible
 from ..flight import FlightRunner
 from ..report import metrics, plot, table
-from ..settings import Mission, MissionSettings, load_scenario
+from ..settings import Mission, MissionSettings, SafetySettings, load_scenario
 
 DEFAULT_SCENARIO = bundled_config("scenarios/paper_spiral.yaml")
 
@@ -36,9 +36,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def demo_mission(scenario, law: str, log_path: Path) -> Mission:
     sf = scenario.file
+    # the bundled lockstep mock freezes the vehicle while either side is descheduled: a wall-clock stall on a
+    # loaded machine is not a lost link, so the wall-clock telemetry limit is relaxed (autopilot time still counts)
     ms = MissionSettings(vehicle=str(scenario.path), controller=str(scenario.path), law=law,
                          trajectory=sf.trajectory, duration_s=sf.duration_s, output="attitude",
-                         loop_rate_hz=1.0 / sf.dt_s, connect="udpout://127.0.0.1:14580", log_path=str(log_path))
+                         loop_rate_hz=1.0 / sf.dt_s, connect="udpout://127.0.0.1:14580", log_path=str(log_path),
+                         safety=SafetySettings(telemetry_timeout_s=2.0))
     return Mission(path=scenario.path, file=ms, vehicle=scenario.vehicle, controller=scenario.controller)
 
 
@@ -65,6 +68,7 @@ async def fly_on_mock(scenario, law: str, log_path: Path, say=lambda s: None, du
         # we listen on a known port and the mock sends there, as PX4 SITL does
         port = _free_udp_port()
         remote, connect = ("127.0.0.1", port), f"udpin://127.0.0.1:{port}"
+    mock_options.setdefault("lockstep_grace_s", 1.0)
     opts = MockOptions(scenario_path=scenario.path, bind=("127.0.0.1", 0), remote=remote, lockstep=True,
                        physics_dt_s=sf.physics_dt_s, **mock_options)
     if connect is None:

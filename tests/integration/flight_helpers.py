@@ -27,6 +27,9 @@ def write_mission(tmp_path: Path, name: str = "mission.yaml", **overrides) -> Pa
                        "climb_rate_m_s": 0.0, "yaw_mode": "fixed"},
         "takeoff": {"climb_speed_m_s": 1.0, "transit_speed_m_s": 1.0, "settle_s": 0.5},
         "landing": {"descent_speed_m_s": 0.7},
+        # lockstep: the vehicle is frozen while either process is descheduled, so a loaded 2-core CI machine must
+        # not turn a scheduling hiccup into a wall-clock telemetry loss (the autopilot-time check still applies)
+        "safety": {"telemetry_timeout_s": 2.0},
     }
     for k, v in overrides.items():
         if isinstance(v, dict) and isinstance(doc.get(k), dict):
@@ -39,6 +42,7 @@ def write_mission(tmp_path: Path, name: str = "mission.yaml", **overrides) -> Pa
 
 
 def mock_options(autopilot: str = "px4", **kw) -> MockOptions:
+    kw.setdefault("lockstep_grace_s", 1.0)   # see write_mission: tolerate scheduling hiccups on a loaded machine
     return MockOptions(bind=("127.0.0.1", 0), remote=None, lockstep=True, autopilot=autopilot,
                        scenario_path=SCENARIO, **kw)
 
