@@ -25,7 +25,6 @@ from __future__ import annotations
 import asyncio
 import math
 import signal
-import sys
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Optional
@@ -35,7 +34,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from .control.law import SlidingModeController
 from .control.types import ControlOutput, Reference, VehicleState
-from .flightlog import COLUMNS, FlightLog, clean_text
+from .flightlog import FlightLog, clean_text
 from .frames import euler_rate_matrix, euler_to_quat, quat_to_euler
 from .link.autopilots import Autopilot, ArduPilot, AP_GUIDED, AP_GUIDED_NOGPS, GUID_OPTIONS_THRUST_BIT, \
     attitude_to_rates, detect, restamp, result_name

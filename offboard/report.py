@@ -108,6 +108,19 @@ def table(runs: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def write_outputs(runs: list[dict], series: list[Series], json_path: str | None, plots_dir: str | None) -> None:
+    """The `--json` and `--plots` outputs shared by sim, demo and report: one run -> one JSON object, several ->
+    {"runs": [...]}; the figures of `plot`."""
+    if json_path:
+        import json
+        doc = runs[0] if len(runs) == 1 else {"runs": runs}
+        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(json_path).write_text(json.dumps(doc, indent=2) + "\n")
+    if plots_dir:
+        files = plot(series, plots_dir)
+        print(f"plots: {', '.join(str(f) for f in files)}")
+
+
 def plot(series: list[Series], out_dir: str | Path) -> list[Path]:
     """PNG figures like the paper's: 3-D trajectory, x/y/z/yaw vs time, true vs estimated d, tracking error."""
     import matplotlib

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import tempfile
 import time
 from pathlib import Path
@@ -18,7 +17,7 @@ from pathlib import Path
 from ..paths import bundled_config
 from ..build import build_controller, build_trajectory, check_feasible
 from ..flight import FlightRunner
-from ..report import metrics, plot, table
+from ..report import metrics, table, write_outputs
 from ..settings import Mission, MissionSettings, SafetySettings, load_scenario
 
 DEFAULT_SCENARIO = bundled_config("scenarios/paper_spiral.yaml")
@@ -116,11 +115,5 @@ def run(args: argparse.Namespace) -> int:
     if len(runs) == 2 and runs[0]["controller"] == "smc":
         ratio = runs[1]["rmse_position_after_5s_m"] / runs[0]["rmse_position_after_5s_m"]
         print(f"SMC+DO / SMC 3-D position RMSE after 5 s: {ratio:.2f}")
-    if args.json:
-        doc = runs[0] if len(runs) == 1 else {"runs": runs}
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
-    if args.plots:
-        files = plot([r.series for r in results], args.plots)
-        print(f"plots: {', '.join(str(f) for f in files)}")
+    write_outputs(runs, [r.series for r in results], args.json, args.plots)
     return 0

@@ -6,14 +6,13 @@ as `offboard sim`. A log cut short (killed process) is read up to its last compl
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 
 from ..config import ConfigError
 from ..flightlog import CH, read_log, track_rows
-from ..report import Series, metrics, plot, table
+from ..report import Series, metrics, table, write_outputs
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -59,11 +58,5 @@ def run(args: argparse.Namespace) -> int:
         series.append(s)
         runs.append(metrics(s))
     print(table(runs))
-    if args.json:
-        doc = runs[0] if len(runs) == 1 else {"runs": runs}
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
-    if args.plots:
-        files = plot(series, args.plots)
-        print(f"plots: {', '.join(str(f) for f in files)}")
+    write_outputs(runs, series, args.json, args.plots)
     return 0

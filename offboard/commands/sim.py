@@ -2,12 +2,10 @@
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
 
 from ..build import LAWS
 from ..config import ConfigError
-from ..report import metrics, plot, table
+from ..report import metrics, table, write_outputs
 from ..settings import load_scenario
 
 
@@ -42,11 +40,5 @@ def run(args: argparse.Namespace) -> int:
     print(f"scenario {args.scenario}: {scenario.file.duration_s:g} s, dt {scenario.file.dt_s:g} s, "
           f"vehicle {scenario.vehicle.name}")
     print(table(runs))
-    if args.json:
-        doc = runs[0] if len(runs) == 1 else {"runs": runs}
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
-    if args.plots:
-        files = plot([r.series() for r in results], args.plots)
-        print(f"plots: {', '.join(str(f) for f in files)}")
+    write_outputs(runs, [r.series() for r in results], args.json, args.plots)
     return 0

@@ -13,14 +13,13 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 
 from mock_autopilot.faults import FaultSettings
-from mock_autopilot.personality import Mode
 from offboard.commands.demo import DEFAULT_SCENARIO, fly_on_mock
 from offboard.commands.fly import link_line, summary
 from offboard.flight import EXIT_HANDOVER, TRACK
 from offboard.flightlog import read_log
 from offboard.settings import load_mission, load_scenario
 
-from flight_helpers import ROOT, UdpRelay, altitude_m, lockstep_mock, start_runner, wait_until, write_mission
+from flight_helpers import ROOT, UdpRelay, lockstep_mock, start_runner, wait_until, write_mission
 
 N_FUZZ = 100_000
 
@@ -153,7 +152,6 @@ async def test_blackout_autopilot_failsafe_lands_and_we_exit_nonzero(tmp_path):
 
 def test_report_reads_a_killed_log_and_counts_the_cut_row(tmp_path):
     """`offboard report` on a log whose last row was cut (as SIGKILL leaves it)."""
-    import shutil
     src = tmp_path / "full.csv"
     mission = load_mission(write_mission(tmp_path, duration_s=2.0, log_path=str(src)))
     async def fly():

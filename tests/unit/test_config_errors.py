@@ -1,5 +1,4 @@
 """Bad config files end with one line naming the file, the key and the allowed range, exit code 2."""
-import shutil
 import subprocess
 import sys
 from pathlib import Path

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mock_autopilot.dynamics import QuadrotorDynamics
-from offboard.frames import GRAVITY_M_S2, euler_to_quat, quat_to_euler, quat_to_rotation
+from offboard.frames import GRAVITY_M_S2, quat_to_euler, quat_to_rotation
 from offboard.settings import load_vehicle
 
 ROOT = Path(__file__).resolve().parents[2]
