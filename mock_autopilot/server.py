@@ -66,13 +66,14 @@ from pymavlink.dialects.v20 import ardupilotmega as mav_ap
 from pymavlink.dialects.v20 import common as mav
 
 from offboard.mavsign import Signing, SigningStats, is_signing_rejection
+from offboard.paths import bundled_config
 
 from .clock import LockstepGate, RealTimePacer
 from .commander import TICK_S, Commander, Setpoint
 from .faults import FaultCounts, FaultSettings, FaultyLink
 from .personality import Mode, personality
 
-DEFAULT_VEHICLE = Path(__file__).resolve().parent.parent / "configs" / "vehicles" / "x500.yaml"
+DEFAULT_VEHICLE = bundled_config("vehicles/x500.yaml")     # ./configs, the checkout, or the installed share
 EARTH_RADIUS_M = 6378137.0
 WALL_TICK_S = 0.002            # real-time mode: wall period of the stepping loop
 
