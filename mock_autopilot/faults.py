@@ -17,6 +17,10 @@ has its own random generator seeded from (seed, direction, stream) and draws exa
 whatever the settings. So the decisions for one message type do not depend on how other types interleave
 (e.g. a peer's wall-clock heartbeats cannot shift the fate of its setpoints), and turning one fault on or off
 does not reshuffle the others. Items released at the same time come out in push order.
+
+Frozen clock (lockstep start-up, see clock.py 10.): `push(..., wall_s=W)` takes the same decisions, but a delayed
+datagram waits in a WALL LINE for its delay in wall seconds (`due_wall`), since mock time is not moving. When mock
+time moves again, `unfreeze()` puts what is left into the delay line at its mock release time (entry + delay).
 """
 from __future__ import annotations
 
@@ -110,8 +114,10 @@ class FaultyLink:
         self._rngs: dict[Hashable, random.Random] = {}
         self._last_release: dict[Hashable, int] = {}
         self._heap: list = []
+        self._wall: list = []                 # frozen clock: (wall release s, n, copy, item, mock release us)
         self._n = 0
         self.next_release_us = 1 << 62
+        self.next_wall_s = math.inf
 
     def _rng(self, stream: Hashable) -> random.Random:
         r = self._rngs.get(stream)
@@ -143,8 +149,10 @@ class FaultyLink:
             self._last_release[stream] = release
         return None, release, reordered, u_dup < s.duplicate
 
-    def push(self, t_us: int, stream: Hashable, item: Any) -> list:
-        """A datagram enters at t_us. Returns [(item, is_copy)] to hand on now; the rest waits for `due`."""
+    def push(self, t_us: int, stream: Hashable, item: Any, wall_s: float | None = None) -> list:
+        """A datagram enters at t_us. Returns [(item, is_copy)] to hand on now; the rest waits for `due`.
+        wall_s (mock time frozen at t_us): a delayed datagram waits its delay in wall seconds from wall_s instead
+        (`due_wall`), or in mock time from t_us once `unfreeze()` is called."""
         c = self.counts
         c.entered += 1
         drop, release, reordered, dup = self.decide(t_us, stream)
@@ -157,11 +165,18 @@ class FaultyLink:
             k["reordered"] += 1
         if dup:
             k["duplicated"] += 1
-        if release <= t_us and not self._heap:
+        if release <= t_us and (wall_s is not None or not self._heap):
             c.released += 2 if dup else 1
             return [(item, False), (item, True)] if dup else [(item, False)]
         if release > t_us:
             k["delayed"] += 1
+        if wall_s is not None:
+            due_s = wall_s + (release - t_us) * 1e-6
+            for copy in ((False, True) if dup else (False,)):
+                self._n += 1
+                heapq.heappush(self._wall, (due_s, self._n, copy, item, release))
+            self.next_wall_s = self._wall[0][0]
+            return []
         self._put(release, item, False)
         if dup:
             self._put(release, item, True)
@@ -184,9 +199,28 @@ class FaultyLink:
         self.next_release_us = h[0][0] if h else 1 << 62
         return out
 
+    def due_wall(self, wall_s: float) -> list:
+        """Frozen clock: [(item, is_copy)] of the wall line whose wall release time has come."""
+        out = []
+        h = self._wall
+        while h and h[0][0] <= wall_s:
+            _, _, copy, item, _ = heapq.heappop(h)
+            out.append((item, copy))
+        self.counts.released += len(out)
+        self.next_wall_s = h[0][0] if h else math.inf
+        return out
+
+    def unfreeze(self) -> None:
+        """Mock time moves again: what is left in the wall line goes on at its mock release time (entry + delay);
+        ties in entry order (never in wall order, which differs from run to run)."""
+        for _, _, copy, item, release in sorted(self._wall, key=lambda e: e[1]):
+            self._put(release, item, copy)
+        self._wall = []
+        self.next_wall_s = math.inf
+
     @property
     def in_flight(self) -> int:
-        return len(self._heap)
+        return len(self._heap) + len(self._wall)
 
 
 __all__ = ["FaultSettings", "FaultyLink", "FaultCounts", "parse_blackout", "KINDS"]

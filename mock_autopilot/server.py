@@ -58,6 +58,7 @@ import math
 import socket
 import struct
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -252,6 +253,8 @@ class MockAutopilot:
             self.stats.faults["tx"] = self._tx_faults.counts
         self._next_release_us = 1 << 62
         self._wall_send = False                      # sends triggered by the wall clock use their own fault streams
+        self._stepping = False                       # physics (mock time) is running: no start-up handshake
+        self._wall_used = False                      # a fault wall line holds datagrams (clock.py 10.)
         self._last_gated_ms = -1
         self._sample_msgs: dict[int, tuple] = {}     # t_ms -> the sample's messages (for re-sending it)
         self._dt_us = int(round(o.physics_dt_s * 1e6))
@@ -359,8 +362,12 @@ class MockAutopilot:
     # --- the simulation loop --------------------------------------------------------------------------------
 
     async def _run(self) -> None:
-        self._run_streams()                      # t = 0: first heartbeat, first sample
-        self._flush_outbox()
+        self._stepping = True
+        try:
+            self._run_streams()                  # t = 0: first heartbeat, first sample
+            self._flush_outbox()
+        finally:
+            self._stepping = False
         if self.gate is None:
             await self._run_realtime()
         else:
@@ -381,18 +388,28 @@ class MockAutopilot:
         last_hb_wall = loop.time()
         while True:
             if gate.pending_ms is not None:
-                # wait for the answer (forever before the first one), re-announcing ourselves meanwhile
+                # wait for the answer (forever before the first one), re-announcing ourselves meanwhile; before
+                # the first answer the faults' wall lines are drained by the wall clock (clock.py 10.)
                 t_wait = loop.time()
+                t_check = t_wait + gate.grace_s
                 while gate.pending_ms is not None:
                     fut = loop.create_future()
                     self._wake = fut
-                    handle = loop.call_later(gate.grace_s, _set_if_pending, fut)
+                    t_next = t_check
+                    if self._wall_used:
+                        t_next = min(t_next, loop.time() + max(0.0, self._next_wall_s() - time.monotonic()))
+                    handle = loop.call_at(t_next, _set_if_pending, fut)
                     await fut
                     handle.cancel()
                     self._wake = None
+                    if self._wall_used:
+                        self._drain_wall()
                     if gate.pending_ms is None:
                         break
                     now = loop.time()
+                    if now < t_check:
+                        continue
+                    t_check = now + gate.grace_s
                     if gate.ever_answered and now - t_wait >= gate.grace_s:
                         if self._faulty and gate.skips < LOCKSTEP_MAX_SKIPS:
                             gate.skip()                  # faults: a delivered sample the peer did not answer
@@ -424,6 +441,15 @@ class MockAutopilot:
 
     def _advance_to(self, target_us: int | None, stop_at_sample: bool = False) -> None:
         """Step physics until t_us reaches target_us (None: forever) or, if stop_at_sample, a sample went out."""
+        if self._wall_used:
+            self._unfreeze()
+        self._stepping = True
+        try:
+            self._step_to(target_us, stop_at_sample)
+        finally:
+            self._stepping = False
+
+    def _step_to(self, target_us: int | None, stop_at_sample: bool) -> None:
         plant_step = self.plant.step
         dt = self._dt_us
         self._sample_sent = False
@@ -504,9 +530,12 @@ class MockAutopilot:
             if sample_ms is not None:
                 self._sample_released(sample_ms)
             return
-        stream = (msg.id, "wall") if self._wall_send else msg.id
-        for item, copy in f.push(self.t_us, stream, (buf, sample_ms)):
+        hs = self._in_handshake()
+        stream = (msg.id, "wall") if self._wall_send or hs else msg.id
+        for item, copy in f.push(self.t_us, stream, (buf, sample_ms), time.monotonic() if hs else None):
             self._tx_now(item, copy)
+        if hs and f.in_flight:
+            self._wall_pushed()
         if f.next_release_us < self._next_release_us:
             self._next_release_us = f.next_release_us
 
@@ -539,10 +568,59 @@ class MockAutopilot:
             for item, copy in tx.due(t):
                 self._tx_now(item, copy)
         if rx is not None and rx.next_release_us <= t:
-            for (data, addr), _ in rx.due(t):
-                self._process_datagram(data, addr)
+            for (data, addr, wall), _ in rx.due(t):
+                self._process_rx(data, addr, wall)
         self._next_release_us = min(rx.next_release_us if rx is not None else 1 << 62,
                                     tx.next_release_us if tx is not None else 1 << 62)
+
+    # --- lockstep start-up handshake under faults (clock.py 10.) --------------------------------------------
+
+    def _in_handshake(self) -> bool:
+        """Mock time is frozen before the first answer (the peer is still being found)."""
+        g = self.gate
+        return g is not None and not g.ever_answered and not self._stepping
+
+    def _wall_pushed(self) -> None:
+        """A datagram went into a wall line: the waiting loop must wake up for its release."""
+        self._wall_used = True
+        w = self._wake
+        if w is not None and not w.done():
+            w.set_result(None)
+
+    def _next_wall_s(self) -> float:
+        rx, tx = self._rx_faults, self._tx_faults
+        return min(rx.next_wall_s if rx is not None else math.inf, tx.next_wall_s if tx is not None else math.inf)
+
+    def _drain_wall(self) -> None:
+        """Frozen clock: hand on the wall-line datagrams whose wall-clock delay is over (at the frozen t_us)."""
+        now = time.monotonic()
+        rx, tx = self._rx_faults, self._tx_faults
+        if tx is not None and tx.next_wall_s <= now:
+            for item, copy in tx.due_wall(now):
+                self._tx_now(item, copy)
+        if rx is not None and rx.next_wall_s <= now:
+            for (data, addr, wall), _ in rx.due_wall(now):
+                self._process_rx(data, addr, wall)
+
+    def _unfreeze(self) -> None:
+        """Mock time moves again: wall-line leftovers go on in mock time (entry + delay)."""
+        self._wall_used = False
+        for f in (self._rx_faults, self._tx_faults):
+            if f is not None:
+                f.unfreeze()
+                if f.next_release_us < self._next_release_us:
+                    self._next_release_us = f.next_release_us
+
+    def _process_rx(self, data: bytes, addr, wall: bool) -> None:
+        """A datagram out of the rx faults; one that entered during the handshake answers on the wall streams."""
+        if not wall or self._wall_send:
+            self._process_datagram(data, addr)
+            return
+        self._wall_send = True
+        try:
+            self._process_datagram(data, addr)
+        finally:
+            self._wall_send = False
 
     def _resend_pending_sample(self) -> None:
         """Lockstep wait: send the pending sample again (re-packed: new sequence number and signature)."""
@@ -725,13 +803,18 @@ class MockAutopilot:
             return
         try:
             stream = _peek_msgid(data)
-            now = f.push(self.t_us, stream, (data, addr))
+            hs = self._in_handshake()
+            if hs:                            # frozen before the first answer: wall streams, wall-clock delay
+                stream = (stream, "wall")
+            now = f.push(self.t_us, stream, (data, addr, hs), time.monotonic() if hs else None)
+            if hs and f.in_flight:
+                self._wall_pushed()
             if f.next_release_us < self._next_release_us:
                 self._next_release_us = f.next_release_us
             if not any(item[0] is data for item, _ in now):
                 self._peek_answer(data)       # dropped or delayed: the peer did answer (lockstep must go on)
-            for (d, a), _ in now:
-                self._process_datagram(d, a)
+            for (d, a, w), _ in now:
+                self._process_rx(d, a, w)
         except Exception as exc:              # never let a datagram kill the endpoint
             self.stats.rx_bad += 1
             print(f"mock-autopilot: error in rx faults: {exc!r}", file=sys.stderr)
