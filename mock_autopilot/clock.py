@@ -22,7 +22,7 @@ the pacer drops the backlog instead of racing to catch up (simulated time then r
 3. Answer every sample from the first one you see, also before arming and before OFFBOARD (as PX4's offboard
    pre-stream). At start-up the mock holds simulated time at the first sample until the first answer arrives
    (re-sending that sample every grace period and a HEARTBEAT every wall second so peers can find it), so a
-   run does not depend on how long the peer took to start.
+   run does not depend on how long the peer took to start (under link faults: see 10.).
 4. If no answer comes within the wall-clock grace (`--lockstep-grace`, default 0.3 s), the mock runs by itself
    at `--lockstep-idle-speed` times real time (default 1.0), so failsafes (offboard loss, auto-disarm) still
    happen in simulated time. An answer to any of the last few samples sent puts it back into lockstep from
@@ -51,6 +51,19 @@ acts in simulated time, and the gate follows what is actually delivered:
    shift the decisions for samples and setpoints. Same seeds + a peer that only sends in answer to samples ->
    identical runs. A blackout drops every datagram that enters it; during one the mock awaits nothing and
    runs through in simulated time, so offboard-loss failsafes fire exactly at COM_OF_LOSS_T.
+10. START-UP HANDSHAKE. Until the first answer arrives, simulated time is frozen at the first awaited sample (3.),
+   so a delay in simulated time would never end: a udpout peer's first datagrams (the only way the mock learns
+   its address) and the mock's own re-sent sample and HEARTBEAT would wait forever. So while frozen before the
+   first answer, every datagram entering the fault layer (either way) is handled on the WALL CLOCK: the same
+   loss / delay / jitter / duplicate decisions, but drawn from the wall-clock streams (so however much traffic
+   the handshake took, the per-stream draws of everything after it are the same), and a delayed datagram is
+   handed on after its delay in wall seconds, at the frozen simulated time. Whatever is still in flight when
+   the first answer arrives goes on in simulated time: released at frozen T + its delay, as if it had entered
+   then. A peer that only sends in answer to samples sends its handshake (commands + first answer) back to
+   back, so all of it is still in flight then: same seeds -> identical runs from the first answer on, however
+   long the peer took to appear or how many start-up re-sends it lost. Datagrams that entered during the
+   handshake are answered on the wall-clock streams too. After the first answer no wait lasts longer than the
+   grace (8.), so simulated time always moves again and delays stay in simulated time.
 """
 from __future__ import annotations
 

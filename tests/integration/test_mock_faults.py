@@ -7,9 +7,10 @@ import asyncio
 import subprocess
 import sys
 
+import pytest
 from pymavlink.dialects.v20 import common as mav
 
-from hover_peer import open_pair
+from hover_peer import HoverPeer, open_pair
 from mock_autopilot.faults import FaultSettings
 from mock_peer import Peer
 
@@ -142,3 +143,101 @@ def test_cli_bad_fault_flags():
                          (["--delay-ms", "-1"], "--delay-ms"), (["--fault-direction", "up"], "invalid choice")):
         r = subprocess.run(CMD + args + ["--bind", "127.0.0.1:0"], capture_output=True, text=True, timeout=30)
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and needle in r.stderr, r.stderr
+
+
+# --- lockstep start-up handshake under faults (clock.py 10.) -------------------------------------------------------
+
+class HeartbeatFirstPeer(HoverPeer):
+    """As the offboard program: samples that come before the autopilot's HEARTBEAT are held, the latest one is
+    answered when the HEARTBEAT arrives (a lost first HEARTBEAT must be re-sent by the frozen mock)."""
+
+    def __init__(self, *a, **kw) -> None:
+        super().__init__(*a, **kw)
+        self.found = False
+        self._held: list = []
+
+    def _on(self, m) -> None:
+        t = m.get_type()
+        if not self.found:
+            if t == "HEARTBEAT" and m.get_srcComponent() == 1:
+                self.found = True
+                super()._on(m)
+                for h in self._held[-2:]:                # the latest ATTITUDE_QUATERNION + LOCAL_POSITION_NED
+                    super()._on(h)
+                self._held = []
+            elif t in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"):
+                self._held = [h for h in self._held if h.get_type() != t] + [m]
+            return
+        super()._on(m)
+
+
+async def _fly_udpout(fault_seed: int, n: int = 900, start_after_s: float = 0.0):
+    """A udpout-style peer: the lockstep mock knows no address (remote=None); the peer sends HEARTBEATs at 1 Hz
+    to the mock's port from start_after_s on and answers only after it has heard the mock's HEARTBEAT."""
+    from mock_autopilot.server import MockAutopilot, MockOptions
+    f = FaultSettings(seed=fault_seed, **FAULTS)
+    mock = MockAutopilot(MockOptions(bind=("127.0.0.1", 0), remote=None, lockstep=True, seed=3, faults=f))
+    await mock.start()
+    peer = await Peer.open(mock.address)
+    hp = HeartbeatFirstPeer(peer, n, mock.vehicle.hover_thrust)
+
+    async def heartbeats():
+        await asyncio.sleep(start_after_s)
+        while True:
+            peer.send(peer.mav.heartbeat_encode(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+            await asyncio.sleep(1.0)
+    hb = asyncio.ensure_future(heartbeats())
+    try:
+        await asyncio.wait_for(hp.done, 15)
+        return hp, mock
+    finally:
+        hb.cancel()
+        peer.close()
+        await mock.stop()
+
+
+def _hovering(hp, mock) -> None:
+    assert mock.commander.armed and mock.commander.mode.name == "OFFBOARD"
+    z = [r[4] for r in hp.log[-100:]]
+    assert all(-2.6 < v < -1.4 for v in z), (min(z), max(z))
+
+
+@pytest.mark.parametrize("fault_seed", [1, 2, 3, 4, 5])
+async def test_udpout_peer_finds_lockstep_mock_under_faults(fault_seed):
+    """20 % loss + 20 +- 10 ms both ways: the peer's first datagrams and the mock's start-up re-sends are delayed
+    on the wall clock while the mock's clock is frozen at its first sample, so it is heard and it hovers."""
+    hp, mock = await _fly_udpout(fault_seed)
+    _hovering(hp, mock)
+    assert len(mock.stats.peers) == 1 and mock.gate.timeouts == 0
+    assert mock._rx_faults.in_flight + mock._tx_faults.in_flight < 50      # nothing piles up in a wall line
+
+
+async def test_udpout_handshake_keeps_the_flight_deterministic():
+    """Same seeds, the peer appearing at once or 1.5 s later (its HEARTBEATs and the mock's start-up re-sends then
+    differ in number and fate, all on the wall-clock streams): the flight is the same, bit for bit."""
+    hp1, mock1 = await _fly_udpout(2, n=600)
+    hp2, mock2 = await _fly_udpout(2, n=600, start_after_s=1.5)
+    assert hp1.log == hp2.log and hp1.acks == hp2.acks
+    _hovering(hp1, mock1)
+
+
+@pytest.mark.parametrize("fault_seed", [9, 11])
+async def test_lost_first_heartbeat_is_resent_while_frozen(fault_seed):
+    """The mock's t = 0 HEARTBEAT is lost (tx faults, these seeds); a peer at a known address that answers only
+    after a HEARTBEAT gets the re-sent one (delayed on the wall clock) and flies."""
+    from mock_autopilot.server import MockAutopilot, MockOptions
+    peer = await Peer.open(("127.0.0.1", 9))
+    local = peer.transport.get_extra_info("sockname")[:2]
+    f = FaultSettings(seed=fault_seed, **FAULTS)
+    mock = MockAutopilot(MockOptions(bind=("127.0.0.1", 0), remote=local, lockstep=True, seed=3, faults=f))
+    await mock.start()
+    peer.target = mock.address
+    hp = HeartbeatFirstPeer(peer, 600, mock.vehicle.hover_thrust)
+    try:
+        await asyncio.wait_for(hp.done, 15)
+        _hovering(hp, mock)
+        hb = [m for m in peer.msgs if m.get_type() == "HEARTBEAT"]
+        assert hb and hb[0]._wall - peer.msgs[0]._wall > 0.5      # the first one came by the wall-second re-send
+    finally:
+        peer.close()
+        await mock.stop()
