@@ -23,6 +23,7 @@ never learns the ground reaction.
 from __future__ import annotations
 
 import asyncio
+import collections
 import math
 import signal
 import time
@@ -172,6 +173,50 @@ class StateCheck:
                     return f"position jump of {e:.2f} m in {dt:.3f} s"
         self.good = (st.t_s, pos, v, speed)
         return None
+
+
+class LatencyEstimator:
+    """Link latency from TIMESYNC replies, in autopilot time (pure).
+
+    `request(t_s)` gives the ts1 (ns) of a request that goes with the state sample stamped t_s; a reply
+    (tc1 = the autopilot's time when it received the request, ns; ts1 echoed) to one of ours gives one latency
+    sample tc1 - ts1: state sample stamp -> our answer at the autopilot. The estimate is the mean of the last
+    `window` plausible samples (0 <= latency <= max_s); replies to requests we did not send (the autopilot's own
+    TIMESYNC requests have tc1 = 0), duplicates and outliers are counted in `ignored`."""
+
+    PENDING_MAX = 64
+
+    def __init__(self, window: int, max_s: float) -> None:
+        self.window, self.max_s = int(window), float(max_s)
+        self._samples: collections.deque = collections.deque(maxlen=self.window)
+        self._pending: collections.OrderedDict = collections.OrderedDict()
+        self.replies = 0
+        self.ignored = 0
+        self.estimate_s: Optional[float] = None
+
+    def request(self, t_s: float) -> int:
+        ts1 = int(round(t_s * 1e6)) * 1000
+        self._pending[ts1] = None
+        while len(self._pending) > self.PENDING_MAX:
+            self._pending.popitem(last=False)
+        return ts1
+
+    def reply(self, tc1_ns: int, ts1_ns: int) -> Optional[float]:
+        """The new estimate (s) after a reply, or None if the reply was not usable."""
+        if tc1_ns == 0 or ts1_ns not in self._pending:
+            if tc1_ns != 0:
+                self.ignored += 1
+            return None
+        del self._pending[ts1_ns]
+        lat = (tc1_ns - ts1_ns) * 1e-9
+        if not (0.0 <= lat <= self.max_s):
+            self.ignored += 1
+            return None
+        self.replies += 1
+        d = self._samples
+        d.append(lat)
+        self.estimate_s = sum(d) / len(d)
+        return self.estimate_s
 
 
 def tilt_rad(q) -> float:
@@ -497,6 +542,10 @@ class FlightRunner:
         self._answer = None                            # the message that answered it
         self._odom_reset: Optional[int] = None
         self.stale_samples = 0                         # duplicated / reordered samples (older than the newest)
+        lat = self.ms.latency
+        self.latency = LatencyEstimator(lat.window, lat.max_s)      # TIMESYNC: sample stamp -> answer received
+        self._timesync_period = 1.0 / lat.timesync_rate_hz if lat.timesync_rate_hz > 0.0 else None
+        self._timesync_next: Optional[float] = None
         self.bad_samples = 0                           # implausible samples (also before the flight began)
         self.handover_reason: Optional[str] = None
         self._early: list = []                         # state messages that came before the autopilot's HEARTBEAT
@@ -551,6 +600,8 @@ class FlightRunner:
             self._on_heartbeat(m)
         elif self.autopilot is None:          # nothing but the autopilot's HEARTBEAT counts before we found it
             return
+        elif mid == mavlink.MAVLINK_MSG_ID_TIMESYNC:
+            self._on_timesync(m)
         elif mid == mavlink.MAVLINK_MSG_ID_ODOMETRY:
             rc = getattr(m, "reset_counter", 0)
             if self._odom_reset is not None and rc != self._odom_reset:
@@ -581,6 +632,15 @@ class FlightRunner:
             fut = self._params.get(name.rstrip("\x00"))
             if fut is not None and not fut.done():
                 fut.set_result(m.param_value)
+
+    def _on_timesync(self, m) -> None:
+        """A TIMESYNC reply to one of our requests: a latency sample; with compensation the observer's input
+        delay follows the estimate."""
+        est = self.latency.reply(m.tc1, m.ts1)
+        if est is not None and self.ms.latency.observer_compensation:
+            obs = getattr(self.controller, "observer", None)
+            if obs is not None:
+                obs.input_delay_s = est
 
     def _on_heartbeat(self, m) -> None:
         if self.autopilot is None:
@@ -719,6 +779,12 @@ class FlightRunner:
             traceback.print_exc()
             self._handover(f"internal error in the control tick: {exc!r}", EXIT_FAILED)
             return
+        if self._timesync_period is not None and res.message is not None and core.phase in STREAMING and (
+                self._timesync_next is None or st.t_s >= self._timesync_next - 1e-9):
+            # a latency probe stamped with this sample's time, sent before the answer (a lockstep autopilot
+            # reads it at the same instant of its time as the setpoint)
+            self._timesync_next = st.t_s + self._timesync_period
+            self._outbox.append(mavlink.MAVLink_timesync_message(0, self.latency.request(st.t_s)))
         self._send_tick(res.message)
         if res.message is not None and self.latency_ns is not None:
             self.latency_ns.append(time.perf_counter_ns() - t_rx_ns)
@@ -1131,6 +1197,8 @@ class FlightRunner:
         series = self.track.series(self.ms.law, self.ms.output)
         link = self.link.stats.as_dict()
         link["bad_samples"], link["stale_samples"] = self.bad_samples, self.stale_samples
+        link["latency_s"] = self.latency.estimate_s
+        link["timesync_replies"], link["timesync_ignored"] = self.latency.replies, self.latency.ignored
         return FlightResult(code, message, series, link, self.log_path, self.log.rows if self.log else 0)
 
     def _save_signing(self) -> None:

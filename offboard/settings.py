@@ -374,6 +374,22 @@ class ArduPilotSettings:
 
 
 @dataclass(frozen=True, kw_only=True)
+class LatencySettings:
+    """Link latency = time from a state sample's stamp until our answer to it acts at the autopilot, measured in the
+    autopilot's own clock with TIMESYNC: the request carries the stamp of the sample it goes with (ts1), the reply
+    the autopilot's time when it received it (tc1). With compensation the disturbance observer pairs each step
+    with the input that was active at the vehicle then (the answer to the sample one latency earlier), not the
+    newest one; without it a latency of a few samples makes the estimate ring. On a lockstep link without faults
+    the latency measures 0 and nothing changes."""
+    observer_compensation: bool = spec("", "align the observer's input with the measured latency", True)
+    timesync_rate_hz: float = spec("Hz", "TIMESYNC requests per second of autopilot time (0: no requests, no "
+                                   "compensation)", 10.0, min=0.0, max=1000.0)
+    window: int = spec("-", "latency estimate = mean of this many latest replies", 32, min=1, max=10000)
+    max_s: float = spec("s", "replies with a latency beyond this (or negative) are ignored", 0.5, min=0.001,
+                        max=10.0)
+
+
+@dataclass(frozen=True, kw_only=True)
 class MissionSettings:
     """A flight: `offboard fly MISSION.yaml`. File references are relative to this file. Positions NED relative
     to the take-off point (the trajectory's altitude_m is height above it)."""
@@ -404,6 +420,7 @@ class MissionSettings:
     timeouts: TimeoutSettings = section(TimeoutSettings, "timeouts")
     ardupilot: ArduPilotSettings = section(ArduPilotSettings, "ArduPilot specifics")
     state_check: StateCheckSettings = section(StateCheckSettings, "plausibility of state samples")
+    latency: LatencySettings = section(LatencySettings, "link latency measurement and compensation")
     signing_key: Optional[str] = spec("", "MAVLink 2 signing key file (64 hex characters, mode 0600; relative to "
                                       "this file); --signing-key overrides it. Without a key nothing is signed",
                                       None)
@@ -440,5 +457,5 @@ __all__ = [
     "AllocationSettings", "TrajectorySettings", "DisturbanceSettings", "SinusoidSettings", "GustSettings",
     "DrydenSettings", "MismatchSettings", "ScenarioFile", "Scenario", "load_vehicle", "load_controller",
     "load_scenario", "load_settings", "load_yaml", "Optional", "MissionSettings", "SafetySettings",
-    "TakeoffSettings", "StateCheckSettings", "LandingSettings", "TimeoutSettings", "ArduPilotSettings", "Mission", "load_mission",
+    "TakeoffSettings", "StateCheckSettings", "LatencySettings", "LandingSettings", "TimeoutSettings", "ArduPilotSettings", "Mission", "load_mission",
 ]

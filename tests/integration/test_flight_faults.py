@@ -95,24 +95,25 @@ async def test_fuzz_100k_datagrams_mid_flight(tmp_path):
     assert summary(res)["rmse_position_m"] < 0.15
 
 
-async def test_spiral_under_loss_delay_and_jitter():
-    """20 % loss, 20 ms delay, 10 ms jitter both ways, lockstep: SMC+DO flies the paper spiral (30 s)."""
+@pytest.mark.parametrize("fault_seed", [1, 2])
+async def test_spiral_under_loss_delay_and_jitter(fault_seed, tmp_path):
+    """20 % loss, 20 ms delay, 10 ms jitter both ways, lockstep: SMC+DO flies the paper spiral (30 s) with a 3-D
+    position RMSE after 5 s at most 2x the fault-free run's, never below 0.3 m. The ~40 ms round trip is measured
+    with TIMESYNC and the observer pairs each step with the input then active (latency compensation; without it
+    the z estimate rings at ~3 Hz and the ratio is ~3.5)."""
     sc = load_scenario(DEFAULT_SCENARIO)
-    import tempfile
-    from pathlib import Path
-    tmp = Path(tempfile.mkdtemp(prefix="spiral-faults-"))
-    clean = await fly_on_mock(sc, "smc_do", tmp / "clean.csv")
-    faults = FaultSettings(loss=0.2, delay_ms=20.0, jitter_ms=10.0, seed=1)
-    bad = await fly_on_mock(sc, "smc_do", tmp / "faults.csv", faults=faults)
+    clean = await fly_on_mock(sc, "smc_do", tmp_path / "clean.csv")
+    faults = FaultSettings(loss=0.2, delay_ms=20.0, jitter_ms=10.0, seed=fault_seed)
+    bad = await fly_on_mock(sc, "smc_do", tmp_path / "faults.csv", faults=faults)
     assert clean.code == 0 and bad.code == 0, (clean.message, bad.message)
     m0, m1 = summary(clean), summary(bad)
     assert m1["duration_s"] > 29.9
     ratio = m1["rmse_position_after_5s_m"] / m0["rmse_position_after_5s_m"]
     print(f"RMSE after 5 s: fault-free {m0['rmse_position_after_5s_m']:.4f} m, faults "
-          f"{m1['rmse_position_after_5s_m']:.4f} m, ratio {ratio:.2f}")
-    # KNOWN GAP: the issue asks for <= 2x. With a 40 +- 14 ms round trip (no latency compensation yet) we get
-    # 2.9-3.6x of a 9 mm fault-free RMSE, i.e. ~3 cm; asserted here: <= 5x and under 5 cm
-    assert ratio <= 5.0 and m1["rmse_position_after_5s_m"] < 0.05
+          f"{m1['rmse_position_after_5s_m']:.4f} m, ratio {ratio:.2f}; latency {m1['link']['latency_s']:.4f} s")
+    assert ratio <= 2.0
+    assert clean.link["latency_s"] == 0.0                      # lockstep without faults: nothing to compensate
+    assert 0.03 <= bad.link["latency_s"] <= 0.05               # 20 ms each way, +-10 ms
     cols, phases, _ = read_log(bad.log_path)
     fly = [i for i, p in enumerate(phases) if p == "track"]
     assert min(-cols["z_m"][i] for i in fly) >= 0.3
