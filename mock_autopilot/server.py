@@ -43,6 +43,7 @@ STATUSTEXT chunks). The signing timestamp is persisted next to the key at start 
 Fault injection (`MockOptions.faults`, faults.py): seeded loss / delay / jitter / duplicate / reorder / blackout
 on the datagrams received (before parsing) and sent, in MOCK time (simulated time, also in real-time mode).
 In lockstep the gate follows the datagrams as they are delivered (see clock.py, "Lockstep under faults").
+Before the first lockstep answer (simulated time frozen) the delays run on the wall clock (clock.py 10.).
 
 Python API:
     mock = MockAutopilot(MockOptions(bind=("127.0.0.1", 0), remote=None, lockstep=True))
