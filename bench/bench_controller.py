@@ -8,18 +8,22 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from mock_autopilot.disturbance import Disturbances
-from mock_autopilot.sim import run_scenario, send_setpoint, to_vehicle_state
-from mock_autopilot.plant import Plant
-from offboard.build import build_controller, build_trajectory
-from offboard.settings import load_scenario
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
-SCENARIO = "configs/scenarios/paper_spiral.yaml"
+from mock_autopilot.disturbance import Disturbances  # noqa: E402
+from mock_autopilot.plant import Plant  # noqa: E402
+from mock_autopilot.sim import run_scenario, send_setpoint, to_vehicle_state  # noqa: E402
+from offboard.build import build_controller, build_trajectory  # noqa: E402
+from offboard.settings import load_scenario  # noqa: E402
+
+SCENARIO = str(ROOT / "configs" / "scenarios" / "paper_spiral.yaml")
 
 
 def time_controller(law: str, output: str, ticks: int) -> dict:
@@ -64,7 +68,7 @@ def time_sim() -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--ticks", type=int, default=5000)
-    ap.add_argument("--json", default="bench/results_controller.json")
+    ap.add_argument("--json", default=str(ROOT / "bench" / "results_controller.json"))
     args = ap.parse_args()
     rows = [time_controller(law, out, args.ticks) for law in ("smc", "smc_do") for out in ("torque", "attitude")]
     print(f"{'law':8s}{'output':10s}{'median us':>12s}{'p99 us':>10s}{'max us':>10s}")
