@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import common as mav
 from mock_autopilot.faults import FaultSettings
 from offboard.commands.demo import DEFAULT_SCENARIO, fly_on_mock
 from offboard.commands.fly import link_line, summary
-from offboard.flight import EXIT_HANDOVER, TRACK
+from offboard.flight_core import EXIT_HANDOVER, TRACK
 from offboard.flightlog import read_log
 from offboard.settings import load_mission, load_scenario
 

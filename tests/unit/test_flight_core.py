@@ -9,8 +9,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 
 from offboard.commands.fly import prepare
-from offboard.flight import (LAND, PRESTREAM, TAKEOFF, TOUCHDOWN, TRACK, FlightCore, StateAssembler,
-                             StateCheck, check_limits, leg_speed)
+from offboard.flight_core import (LAND, PRESTREAM, TAKEOFF, TOUCHDOWN, TRACK, FlightCore, StateAssembler,
+                                  StateCheck, check_limits, leg_speed)
 from offboard.flightlog import COLUMNS, FlightLog, read_log
 from offboard.frames import euler_to_quat
 from offboard.control.types import VehicleState
@@ -108,7 +108,7 @@ def test_leg_speed_limits_acceleration():
 def core():
     mission = load_mission(ROOT / "configs" / "missions" / "spiral.yaml")
     ctrl, traj, hover = prepare(mission)
-    from offboard.flight import FlightPlan
+    from offboard.flight_core import FlightPlan
     plan = FlightPlan(traj, mission.file.duration_s, mission.file.takeoff, mission.file.landing)
     return FlightCore(mission, ctrl, plan, PX4(), (1, 1), hover)
 

@@ -5,7 +5,7 @@ import pytest
 
 from offboard.control.model import UnifiedModel
 from offboard.control.observer import DisturbanceObserver
-from offboard.flight import LatencyEstimator
+from offboard.flight_core import LatencyEstimator
 
 MODEL = UnifiedModel(2.064, [0.0217, 0.0217, 0.040])
 D_TRUE = np.array([1.2, -0.8, 2.0, 0.02, -0.03, 0.05])

@@ -1,0 +1,456 @@
+"""The pure flight logic (no sockets, clocks, files or asyncio; the runner in flight.py feeds it).
+
+`StateAssembler` (telemetry messages -> VehicleState in autopilot time), `StateCheck` (plausibility of each
+sample), `LatencyEstimator` (TIMESYNC replies -> link latency), `check_limits` (geofence, tilt, minimum altitude),
+`leg_speed` + `FlightPlan` (the reference of each phase) and `FlightCore` (one tick: phase bookkeeping, reference,
+controller, what to send -> `TickResult`); the phase names and the program's exit codes.
+
+The controller (and its observer) is held at zero below the lift-off height outside tracking, so it never learns
+the ground reaction.
+"""
+from __future__ import annotations
+
+import collections
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from .control.law import SlidingModeController
+from .control.types import ControlOutput, Reference, VehicleState
+from .frames import euler_to_quat, quat_to_euler
+from .link.autopilots import Autopilot, attitude_to_rates, restamp
+from .settings import Mission
+from .trajectory import Waypoints, min_jerk
+
+# phases; the ones in which we stream setpoints:
+PRESTREAM, TAKEOFF, TRACK, LAND, TOUCHDOWN = "prestream", "takeoff", "track", "land", "touchdown"
+CONNECT, DONE, HANDOVER = "connect", "done", "handover"
+STREAMING = (PRESTREAM, TAKEOFF, TRACK, LAND, TOUCHDOWN)
+FLYING = (TAKEOFF, TRACK, LAND)
+
+EXIT_OK, EXIT_FAILED, EXIT_HANDOVER, EXIT_SIGINT, EXIT_SIGTERM = 0, 1, 3, 130, 143
+ATTITUDE_MATCH_S = 0.05           # attitude sample used with a position sample at most this far apart
+LANDED_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
+
+
+class StateAssembler:
+    """ATTITUDE_QUATERNION + LOCAL_POSITION_NED -> VehicleState, with the autopilot's own time_boot_ms.
+
+    A sample whose parts are not finite, or whose quaternion is not unit, gives None and says why in `reason`
+    (None when the sample is merely incomplete: no attitude close enough in time)."""
+
+    def __init__(self, quaternion_tolerance: float = 0.01) -> None:
+        self._q: Optional[np.ndarray] = None
+        self._rates: Optional[np.ndarray] = None
+        self._t_att_ms = -1
+        self._att_bad: Optional[str] = None
+        self._tol = quaternion_tolerance
+        self.reason: Optional[str] = None
+
+    def attitude(self, time_boot_ms: int, q: tuple, rates_frd: tuple) -> None:
+        self._t_att_ms = int(time_boot_ms)
+        w, x, y, z = q
+        n2 = w * w + x * x + y * y + z * z
+        p, qr, r = rates_frd
+        if not math.isfinite(n2 + p + qr + r):
+            self._att_bad = "non-finite attitude or body rates"
+            return
+        n = math.sqrt(n2)
+        if abs(n - 1.0) > self._tol:
+            self._att_bad = f"attitude quaternion not unit (|q| = {n:.3g})"
+            return
+        self._att_bad = None
+        self._q = np.array((w / n, x / n, y / n, z / n))
+        self._rates = np.array((p, qr, r), dtype=float)
+
+    def position(self, time_boot_ms: int, pos_ned: tuple, vel_ned: tuple) -> Optional[VehicleState]:
+        """A complete state sample, or None (see `reason`)."""
+        self.reason = None
+        if abs(int(time_boot_ms) - self._t_att_ms) > ATTITUDE_MATCH_S * 1000 or (
+                self._q is None and self._att_bad is None):
+            return None
+        if self._att_bad is not None:
+            self.reason = self._att_bad
+            return None
+        x, y, z = pos_ned
+        vx, vy, vz = vel_ned
+        if not math.isfinite(x + y + z + vx + vy + vz):
+            self.reason = "non-finite position or velocity"
+            return None
+        q = self._q
+        dt = (int(time_boot_ms) - self._t_att_ms) * 1e-3
+        if dt != 0.0:
+            # the attitude is from another sample time (lost or late on the way): carry it to this one with the
+            # body rates, q (x) [1, w dt / 2], normalized
+            p, qr, r = self._rates
+            h = 0.5 * dt
+            bw, bx, by, bz = 1.0, p * h, qr * h, r * h
+            w0, x0, y0, z0 = q
+            qn = (w0 * bw - x0 * bx - y0 * by - z0 * bz, w0 * bx + x0 * bw + y0 * bz - z0 * by,
+                  w0 * by - x0 * bz + y0 * bw + z0 * bx, w0 * bz + x0 * by - y0 * bx + z0 * bw)
+            n = math.sqrt(qn[0] * qn[0] + qn[1] * qn[1] + qn[2] * qn[2] + qn[3] * qn[3])
+            q = np.array((qn[0] / n, qn[1] / n, qn[2] / n, qn[3] / n))
+        return VehicleState(time_boot_ms * 1e-3, np.array((x, y, z), dtype=float),
+                            np.array((vx, vy, vz), dtype=float), q, self._rates)
+
+
+class StateCheck:
+    """Plausibility of each state sample against the last good one (pure): speed, velocity change (a sudden
+    slow-down to rest, as at touchdown, is allowed) and position against the prediction from the last good
+    sample, within the bounds of `StateCheckSettings`; an estimator reset announced by the autopilot (`reset()`)
+    makes the next sample bad."""
+
+    def __init__(self, settings) -> None:
+        self.s = settings
+        self._max_rate = math.radians(settings.max_rate_deg_s)
+        self.good: Optional[tuple] = None          # (t_s, position, velocity, speed) of the last good sample
+        self._reset: Optional[str] = None
+
+    def reset(self, what: str) -> None:
+        self._reset = what
+
+    def check(self, st: VehicleState) -> Optional[str]:
+        """None if the sample is plausible (it becomes the last good one), else a one-line reason."""
+        s = self.s
+        if self._reset is not None:
+            reason, self._reset = self._reset, None
+            return reason
+        vx, vy, vz = v = st.velocity_ned_m_s.tolist()
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        if speed > s.max_speed_m_s:
+            return f"speed {speed:.1f} m/s beyond the plausible {s.max_speed_m_s:g} m/s"
+        p, q, r = st.rates_frd_rad_s.tolist()
+        if max(abs(p), abs(q), abs(r)) > self._max_rate:
+            return f"body rate beyond the plausible {s.max_rate_deg_s:g} deg/s"
+        pos = st.position_ned_m.tolist()
+        g = self.good
+        if g is not None:
+            gt, gp, gv, g_speed = g
+            dt = st.t_s - gt
+            if dt > 0.0:
+                a = s.max_acceleration_m_s2
+                dv = math.sqrt((vx - gv[0]) ** 2 + (vy - gv[1]) ** 2 + (vz - gv[2]) ** 2)
+                stop = g_speed if speed < g_speed else 0.0      # a sudden stop (touchdown, impact) is physical
+                if dv > s.velocity_tolerance_m_s + a * dt + stop:
+                    return f"velocity jump of {dv:.2f} m/s in {dt:.3f} s"
+                h = 0.5 * dt
+                e = math.sqrt((pos[0] - gp[0] - h * (gv[0] + vx)) ** 2 + (pos[1] - gp[1] - h * (gv[1] + vy)) ** 2
+                              + (pos[2] - gp[2] - h * (gv[2] + vz)) ** 2)
+                if e > s.position_tolerance_m + 0.5 * a * dt * dt:
+                    return f"position jump of {e:.2f} m in {dt:.3f} s"
+        self.good = (st.t_s, pos, v, speed)
+        return None
+
+
+class LatencyEstimator:
+    """Link latency from TIMESYNC replies, in autopilot time (pure).
+
+    `request(t_s)` gives the ts1 (ns) of a request that goes with the state sample stamped t_s; a reply
+    (tc1 = the autopilot's time when it received the request, ns; ts1 echoed) to one of ours gives one latency
+    sample tc1 - ts1: state sample stamp -> our answer at the autopilot. The estimate is the mean of the last
+    `window` plausible samples (0 <= latency <= max_s); replies to requests we did not send (the autopilot's own
+    TIMESYNC requests have tc1 = 0), duplicates and outliers are counted in `ignored`."""
+
+    PENDING_MAX = 64
+
+    def __init__(self, window: int, max_s: float) -> None:
+        self.window, self.max_s = int(window), float(max_s)
+        self._samples: collections.deque = collections.deque(maxlen=self.window)
+        self._pending: collections.OrderedDict = collections.OrderedDict()
+        self.replies = 0
+        self.ignored = 0
+        self.estimate_s: Optional[float] = None
+
+    def request(self, t_s: float) -> int:
+        ts1 = int(round(t_s * 1e6)) * 1000
+        self._pending[ts1] = None
+        while len(self._pending) > self.PENDING_MAX:
+            self._pending.popitem(last=False)
+        return ts1
+
+    def reply(self, tc1_ns: int, ts1_ns: int) -> Optional[float]:
+        """The new estimate (s) after a reply, or None if the reply was not usable."""
+        if tc1_ns == 0 or ts1_ns not in self._pending:
+            if tc1_ns != 0:
+                self.ignored += 1
+            return None
+        del self._pending[ts1_ns]
+        lat = (tc1_ns - ts1_ns) * 1e-9
+        if not (0.0 <= lat <= self.max_s):
+            self.ignored += 1
+            return None
+        self.replies += 1
+        d = self._samples
+        d.append(lat)
+        self.estimate_s = sum(d) / len(d)
+        return self.estimate_s
+
+
+def tilt_rad(q) -> float:
+    """Angle between body z and world z (rad)."""
+    w, x, y, z = q
+    c = 1.0 - 2.0 * (x * x + y * y)
+    return math.acos(max(-1.0, min(1.0, c)))
+
+
+def check_limits(state: VehicleState, home_ned, safety, phase: str) -> Optional[str]:
+    """The first safety limit the state breaks (a one-line reason), or None. (Scalar math: it runs every tick.)"""
+    px, py, pz = state.position_ned_m.tolist()
+    hx, hy, hz = home_ned.tolist() if isinstance(home_ned, np.ndarray) else home_ned
+    horiz = math.hypot(px - hx, py - hy)
+    height = hz - pz
+    if horiz > safety.geofence_radius_m:
+        return f"geofence: {horiz:.1f} m from the take-off point (limit {safety.geofence_radius_m:g} m)"
+    if height > safety.geofence_max_altitude_m:
+        return f"geofence: {height:.1f} m above the take-off point (limit {safety.geofence_max_altitude_m:g} m)"
+    tilt = math.degrees(tilt_rad(state.quaternion.tolist()))
+    if tilt > safety.tilt_limit_deg:
+        return f"tilt {tilt:.0f} deg exceeds the limit of {safety.tilt_limit_deg:g} deg"
+    if phase == TRACK and height < safety.min_altitude_m:
+        return f"altitude {height:.2f} m is below the minimum of {safety.min_altitude_m:g} m"
+    return None
+
+
+MIN_JERK_PEAK = 10.0 / math.sqrt(3.0)   # peak acceleration of a min-jerk leg = 5.77 L / T^2
+
+
+def leg_speed(p0: np.ndarray, p1: np.ndarray, speed_m_s: float, max_acc_m_s2: float) -> float:
+    """Mean speed of a min-jerk leg from p0 to p1: `speed_m_s`, or slower so the peak acceleration stays
+    below max_acc_m_s2."""
+    length = float(np.linalg.norm(np.asarray(p1) - np.asarray(p0)))
+    if length < 1e-6:
+        return speed_m_s
+    t = max(length / speed_m_s, math.sqrt(MIN_JERK_PEAK * length / max_acc_m_s2))
+    return length / t
+
+
+class FlightPlan:
+    """The reference of each phase, NED relative to the take-off point `home_ned` (set at arming).
+
+    Take-off: min-jerk legs straight up to the start altitude, then across to the trajectory's start, then a hover
+    of settle_s. Track: the trajectory. Land: min-jerk descent from where tracking ended to 0.3 m below the
+    take-off point (pressing into the ground, so thrust falls to its minimum at touchdown)."""
+
+    GROUND_PRESS_M = 0.3
+
+    def __init__(self, trajectory, duration_s: float, takeoff, landing) -> None:
+        self.trajectory = trajectory
+        self.duration_s = duration_s
+        self.takeoff_settings, self.landing_settings = takeoff, landing
+        self.home = np.zeros(3)
+        self._takeoff: Optional[Waypoints] = None
+        self._landing: Optional[Waypoints] = None
+        self.takeoff_s = 0.0
+        self.landing_s = 0.0
+
+    def start_takeoff(self, position_ned: np.ndarray, yaw_rad: float) -> None:
+        """Arming point = home; legs up to the start altitude, then across to the start."""
+        self.home = np.array(position_ned, dtype=float)
+        start = self.track_reference(0.0)
+        p0 = self.home
+        p1 = np.array([p0[0], p0[1], start.position_ned_m[2]])
+        ts = self.takeoff_settings
+        a = ts.max_acceleration_m_s2
+        p2 = start.position_ned_m
+        self._up = Waypoints([p0, p1], leg_speed(p0, p1, ts.climb_speed_m_s, a), 0.0, start.yaw_rad)
+        self._across = Waypoints([p1, p2], leg_speed(p1, p2, ts.transit_speed_m_s, a), 0.0, start.yaw_rad)
+        self._t_up = self._up.duration_s
+        self._yaw0, self._yaw1 = yaw_rad, start.yaw_rad
+        self.takeoff_s = self._t_up + self._across.duration_s + ts.settle_s
+
+    def takeoff_reference(self, t_s: float) -> Reference:
+        """Reference t_s after arming; yaw turns from the initial heading to the start's during the climb."""
+        if t_s <= self._t_up:
+            ref = self._up.sample(t_s)
+            s, sd, sdd = min_jerk(t_s / self._t_up if self._t_up > 0 else 1.0)
+            dyaw = math.atan2(math.sin(self._yaw1 - self._yaw0), math.cos(self._yaw1 - self._yaw0))
+            ref.yaw_rad = self._yaw0 + s * dyaw
+            ref.yaw_rate_rad_s = sd / self._t_up * dyaw
+            ref.yaw_acceleration_rad_s2 = sdd / self._t_up ** 2 * dyaw
+            return ref
+        ref = self._across.sample(t_s - self._t_up)
+        return ref
+
+    def track_reference(self, t_s: float) -> Reference:
+        ref = self.trajectory.sample(t_s)
+        ref.position_ned_m = ref.position_ned_m + self.home
+        return ref
+
+    def start_landing(self, position_ned: np.ndarray, yaw_rad: float) -> None:
+        p0 = np.array(position_ned, dtype=float)
+        p1 = np.array([p0[0], p0[1], self.home[2] + self.GROUND_PRESS_M])
+        speed = leg_speed(p0, p1, self.landing_settings.descent_speed_m_s, self.takeoff_settings.max_acceleration_m_s2)
+        self._landing = Waypoints([p0, p1], speed, 0.0, yaw_rad)
+        self.landing_s = self._landing.duration_s
+
+    def landing_reference(self, t_s: float) -> Reference:
+        return self._landing.sample(t_s)
+
+
+@dataclass
+class TickResult:
+    """What one tick decided: the setpoint message to send (None: send nothing) and the log values."""
+    message: object = None
+    reference: Optional[Reference] = None
+    out: Optional[ControlOutput] = None
+    setpoint: tuple = ()                 # sp columns: q(4), thrust, rates(3), torque(3)
+    breach: Optional[str] = None
+    phase_done: Optional[str] = None     # a phase that ended at this tick
+    held: bool = False                   # a bad sample: the last good setpoint again
+    failed: Optional[str] = None         # bad samples for longer than state_check.hold_s: hand over
+
+
+class FlightCore:
+    """Phase bookkeeping and one control tick, in autopilot time. Pure: the runner feeds state samples."""
+
+    def __init__(self, mission: Mission, controller: SlidingModeController, plan: FlightPlan,
+                 autopilot: Autopilot, target: tuple[int, int], hover_thrust: float) -> None:
+        self.mission = mission
+        self.ms = mission.file
+        self.controller = controller
+        self.plan = plan
+        self.autopilot = autopilot
+        self.target = target
+        self.hover_thrust = hover_thrust
+        self.phase = CONNECT
+        self.phase_t0: float = 0.0
+        self.prestream_t0: Optional[float] = None
+        self.prestream_done = False
+        self.t_track = math.nan
+        self.on_ground = True
+        self.landed_state = 0
+        self._max_torque = np.asarray(mission.vehicle.max_torque_frd_n_m)
+        self._gain = np.asarray(self.ms.rates_gain_per_s)
+        self.last_message = None             # the last setpoint sent for a good sample (held on bad ones)
+        self.last_setpoint: tuple = ()
+        self.bad_since: Optional[float] = None
+        self.bad_reason: Optional[str] = None
+        self.bad_samples = 0
+        self._att_msg = None                 # the attitude setpoint message, reused tick after tick
+        self._home_src = None
+        self._home: tuple = (0.0, 0.0, 0.0)
+        self._home_z = 0.0
+
+    def hold(self, t_s: float, reason: str) -> TickResult:
+        """A bad state sample at t_s: the last good setpoint again, stamped t_s (so a lockstep autopilot moves on),
+        for at most state_check.hold_s of autopilot time; after that `failed` says why we must hand over."""
+        if self.phase not in STREAMING:
+            return TickResult()
+        self.bad_samples += 1
+        if self.bad_since is None:
+            self.bad_since, self.bad_reason = t_s, reason
+        hold_s = self.ms.state_check.hold_s
+        if t_s - self.bad_since > hold_s + 1e-9:
+            return TickResult(failed=f"bad state samples for {t_s - self.bad_since:.2f} s (limit {hold_s:g} s; "
+                                     f"first: {self.bad_reason}; last: {reason})")
+        msg = self.last_message
+        if msg is not None:
+            restamp(msg, int(round(t_s * 1000)))
+        return TickResult(message=msg, setpoint=self.last_setpoint, held=True)
+
+    def enter(self, phase: str, t_s: float) -> None:
+        self.phase, self.phase_t0 = phase, t_s
+        if phase == PRESTREAM and self.prestream_t0 is None:
+            self.prestream_t0 = t_s
+
+    def idle_setpoint(self, state: VehicleState) -> TickResult:
+        """Level attitude at the current heading and zero thrust: the pre-stream / on-ground answer."""
+        yaw = float(quat_to_euler(state.quaternion)[2])
+        q = euler_to_quat(0.0, 0.0, yaw)
+        t_ms = int(round(state.t_s * 1000))
+        if self.ms.output == "torque":
+            msg = self.autopilot.torque_setpoint(t_ms, self.target, np.zeros(3), 0.0)
+            sp = (math.nan,) * 4 + (0.0,) + (math.nan,) * 3 + (0.0, 0.0, 0.0)
+        elif self.ms.output == "rates":
+            msg = self.autopilot.rates_setpoint(t_ms, self.target, np.zeros(3), 0.0)
+            sp = (math.nan,) * 4 + (0.0, 0.0, 0.0, 0.0) + (math.nan,) * 3
+        else:
+            msg = self.autopilot.attitude_setpoint(t_ms, self.target, q, 0.0)
+            sp = tuple(float(v) for v in q) + (0.0,) + (math.nan,) * 6
+        return TickResult(message=msg, setpoint=sp)
+
+    def tick(self, state: VehicleState) -> TickResult:
+        """One state sample: phase transitions, the reference, the controller, the setpoint message."""
+        res = self._tick(state)
+        if res.message is not None:
+            self.last_message, self.last_setpoint = res.message, res.setpoint
+        self.bad_since = None
+        return res
+
+    def _tick(self, state: VehicleState) -> TickResult:
+        t = state.t_s
+        ph = self.phase
+        if self.plan.home is not self._home_src:         # a new take-off point (set at arming)
+            self._home_src = self.plan.home
+            self._home = tuple(self.plan.home.tolist())
+            self._home_z = self._home[2]
+        if ph not in STREAMING:
+            # connecting: answer with the idle setpoint (a lockstep autopilot's clock moves only on answers;
+            # outside OFFBOARD / GUIDED the autopilot does not fly on it)
+            return self.idle_setpoint(state) if ph == CONNECT else TickResult()
+        if ph in (PRESTREAM, TOUCHDOWN):
+            res = self.idle_setpoint(state)
+            if ph == PRESTREAM and not self.prestream_done and t - self.prestream_t0 >= self.ms.timeouts.prestream_s:
+                self.prestream_done = True
+                res.phase_done = PRESTREAM
+            return res
+        tau = t - self.phase_t0
+        done = None
+        if ph == TAKEOFF:
+            if tau >= self.plan.takeoff_s:
+                self.enter(TRACK, t)
+                done, ph, tau = TAKEOFF, TRACK, 0.0
+            else:
+                ref = self.plan.takeoff_reference(tau)
+        if ph == TRACK:
+            if tau >= self.ms.duration_s - 1e-9:
+                yaw = self.plan.track_reference(self.ms.duration_s).yaw_rad
+                self.plan.start_landing(state.position_ned_m, yaw)
+                self.enter(LAND, t)
+                done, ph, tau = TRACK, LAND, 0.0
+            else:
+                ref = self.plan.track_reference(tau)
+                self.t_track = tau
+        if ph == LAND:
+            self.t_track = math.nan
+            height = self._home_z - float(state.position_ned_m[2])
+            landed = self.landed_state == LANDED_ON_GROUND or (
+                tau >= self.plan.landing_s * 0.5 and height < 0.05 and float(np.linalg.norm(
+                    state.velocity_ned_m_s)) < 0.1)
+            if landed and tau > 0.5:
+                self.enter(TOUCHDOWN, t)
+                res = self.idle_setpoint(state)
+                res.phase_done = LAND
+                return res
+            ref = self.plan.landing_reference(tau)
+        res = TickResult(reference=ref, phase_done=done)
+        res.breach = check_limits(state, self._home, self.ms.safety, ph)
+        height = self._home_z - float(state.position_ned_m[2])
+        if height < self.ms.takeoff.liftoff_height_m and ph != TRACK:
+            self.controller.reset()        # observer held at zero near the ground (no ground-reaction learning)
+        out = self.controller.update(t, state, ref)
+        res.out = out
+        t_ms = int(round(t * 1000))
+        thrust = out.thrust_normalized
+        if self.ms.output == "torque":
+            tn = out.torque_frd_n_m / self._max_torque
+            res.message = self.autopilot.torque_setpoint(t_ms, self.target, tn, thrust)
+            res.setpoint = (math.nan,) * 4 + (thrust,) + (math.nan,) * 3 + tuple(float(v) for v in tn)
+        elif self.ms.output == "rates":
+            rates = attitude_to_rates(state.quaternion, out.attitude_sp, self._gain)
+            res.message = self.autopilot.rates_setpoint(t_ms, self.target, rates, thrust)
+            res.setpoint = (math.nan,) * 4 + (thrust,) + tuple(float(v) for v in rates) + (math.nan,) * 3
+        else:
+            q = out._attitude_sp                 # the output's float tuple (no array round trip)
+            msg = self._att_msg
+            if msg is None:
+                msg = self._att_msg = self.autopilot.attitude_setpoint(t_ms, self.target, q, thrust)
+            else:                                # one message object, refilled each tick (packed on send)
+                self.autopilot.refill_attitude_setpoint(msg, t_ms, q, thrust)
+            res.message = msg
+            res.setpoint = (q[0], q[1], q[2], q[3], thrust, math.nan, math.nan, math.nan, math.nan, math.nan,
+                            math.nan)
+        return res
