@@ -1,0 +1,271 @@
+"""What the mock autopilot sends: the telemetry stream table and the packing of each message from the plant and
+commander state (all timestamps SIMULATED time, see clock.py). Used by server.py, which owns the socket and time.
+
+Streams (PX4 mavlink_main.cpp MAVLINK_MODE_ONBOARD rates; change them with MAV_CMD_SET_MESSAGE_INTERVAL):
+  HEARTBEAT 1 Hz, ATTITUDE 100 Hz, ATTITUDE_QUATERNION 50 Hz, LOCAL_POSITION_NED 30 Hz, ODOMETRY 30 Hz,
+  GLOBAL_POSITION_INT 50 Hz (flat earth around the home position), ALTITUDE 10 Hz, EXTENDED_SYS_STATE 5 Hz,
+  SYS_STATUS 5 Hz (MAV_SYS_STATUS_PREARM_CHECK health bit = pre-arm checks pass; battery), HOME_POSITION 0.5 Hz,
+  BATTERY_STATUS 0.5 Hz, DEBUG_VECT 10 Hz (two messages, see below). TIMESYNC requests are answered (intake.py).
+  A STATE SAMPLE (ATTITUDE_QUATERNION, ODOMETRY, LOCAL_POSITION_NED with one timestamp) goes out at the
+  LOCAL_POSITION_NED rate; a message sent in a sample restarts its own stream timer, so it is not sent twice.
+  ODOMETRY: frame LOCAL_NED, child frame BODY_FRD, position NED, velocity in body FRD (as PX4), body rates.
+  LOCAL_POSITION_NED: position and velocity NED.
+
+True disturbance (mock only, for logs and plots): DEBUG_VECT name "DIST_F" = disturbance force in N, world NED
+(injected force + aerodynamic drag incl. wind), and "DIST_T" = disturbance torque in N m, body FRD (injected
+torque + rotational damping); time_usec = simulated time.
+"""
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Callable
+
+from pymavlink.dialects.v20 import common as mav
+
+if TYPE_CHECKING:
+    from .server import MockAutopilot
+
+EARTH_RADIUS_M = 6378137.0
+
+# (message name, id, default onboard rate Hz)
+STREAMS: list[tuple[str, int, float]] = [
+    ("HEARTBEAT", mav.MAVLINK_MSG_ID_HEARTBEAT, 1.0),
+    ("ATTITUDE", mav.MAVLINK_MSG_ID_ATTITUDE, 100.0),
+    ("ATTITUDE_QUATERNION", mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 50.0),
+    ("LOCAL_POSITION_NED", mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 30.0),
+    ("ODOMETRY", mav.MAVLINK_MSG_ID_ODOMETRY, 30.0),
+    ("GLOBAL_POSITION_INT", mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 50.0),
+    ("ALTITUDE", mav.MAVLINK_MSG_ID_ALTITUDE, 10.0),
+    ("EXTENDED_SYS_STATE", mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5.0),
+    ("SYS_STATUS", mav.MAVLINK_MSG_ID_SYS_STATUS, 5.0),
+    ("HOME_POSITION", mav.MAVLINK_MSG_ID_HOME_POSITION, 0.5),
+    ("BATTERY_STATUS", mav.MAVLINK_MSG_ID_BATTERY_STATUS, 0.5),
+    ("DEBUG_VECT", mav.MAVLINK_MSG_ID_DEBUG_VECT, 10.0),
+]
+MSG_LPN, MSG_AQ, MSG_ODOM = (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                             mav.MAVLINK_MSG_ID_ODOMETRY)
+ONE_SHOT = {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
+
+_SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
+            | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | mav.MAV_SYS_STATUS_SENSOR_GPS
+            | mav.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | mav.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+            | mav.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | mav.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+            | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mav.MAV_SYS_STATUS_AHRS | mav.MAV_SYS_STATUS_SENSOR_BATTERY)
+_NAN21 = [math.nan] + [0.0] * 20
+
+
+def round_interval(interval_us: float, dt_us: int) -> int:
+    """A stream interval (us) rounded to whole physics steps dt_us, at least one step and 1 ms."""
+    return max(dt_us, max(1000, int(round(interval_us / dt_us)) * dt_us))
+
+
+def _i16(v: float) -> int:
+    return max(-32768, min(32767, int(round(v))))
+
+
+class Streams:
+    """The stream table (msg id -> [interval_us (0 = off), next_due_us]) and the message packers of one mock.
+
+    Reads the server's simulated time (t_us), home, gate and options; packs with its MAVLink object and sends
+    through its _send (tx faults, lockstep sample release)."""
+
+    def __init__(self, server: "MockAutopilot", dt_us: int) -> None:
+        self._srv = server
+        self._mav = server._mav
+        self._send = server._send
+        self.plant = server.plant
+        self.commander = server.commander
+        self.personality = server.personality
+        self.dt_us = dt_us
+        self.table: dict[int, list] = {}
+        self.emitters: dict[int, Callable[[], None]] = {}
+        for name, msg_id, hz in STREAMS:
+            self.table[msg_id] = [round_interval(1e6 / hz, dt_us), 0]
+            self.emitters[msg_id] = getattr(self, "emit_" + name.lower())
+        self.default_interval = {m: round_interval(1e6 / hz, dt_us) for _, m, hz in STREAMS}
+        self.next_due_us = 0
+        self.sample_msgs: dict[int, tuple] = {}      # t_ms -> the sample's messages (lockstep: for re-sending it)
+        self._cos_lat = math.cos(math.radians(server.options.home_lat_deg))
+
+    def run(self) -> None:
+        """Emit every stream that is due at the server's t_us and recompute next_due_us."""
+        t = self._srv.t_us
+        nxt = 1 << 62
+        streams = self.table
+        for msg_id, st in streams.items():
+            interval, due = st
+            if interval <= 0:
+                continue
+            if t >= due:
+                st[1] = due + interval if due + interval > t else t + interval
+                self.emitters[msg_id]()
+            if st[1] < nxt:
+                nxt = st[1]
+        # a sample restarts its members' timers; recompute the minimum after emitters ran
+        nxt = min((st[1] for st in streams.values() if st[0] > 0), default=1 << 62)
+        self.next_due_us = nxt
+
+    def set_interval(self, msg_id: int, interval_us: float) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, > 0 interval in us. Returns MAV_RESULT."""
+        if msg_id not in self.table:
+            return mav.MAV_RESULT_DENIED if msg_id not in mav.mavlink_map else mav.MAV_RESULT_UNSUPPORTED
+        if msg_id == MSG_LPN and self._srv.gate is not None and interval_us < 0:
+            return mav.MAV_RESULT_DENIED          # lockstep needs the sample stream
+        if not math.isfinite(interval_us):
+            return mav.MAV_RESULT_DENIED
+        st = self.table[msg_id]
+        if interval_us < 0:
+            st[0] = 0
+        elif interval_us == 0:
+            st[0] = self.default_interval[msg_id]
+        else:
+            st[0] = round_interval(interval_us, self.dt_us)
+        st[1] = self._srv.t_us + st[0]
+        if st[0] > 0:
+            self.next_due_us = min(self.next_due_us, st[1])
+        return mav.MAV_RESULT_ACCEPTED
+
+    def emit_heartbeat(self) -> None:
+        c = self.commander
+        base, custom = self.personality.encode_mode(c.mode, c.armed)
+        if c.failsafe is not None:
+            status = mav.MAV_STATE_CRITICAL
+        else:
+            status = mav.MAV_STATE_ACTIVE if c.armed else mav.MAV_STATE_STANDBY
+        self._send(self._mav.heartbeat_encode(mav.MAV_TYPE_QUADROTOR, self.personality.autopilot_type,
+                                              base, custom, status, 3))
+
+    def emit_attitude(self) -> None:
+        dyn = self.plant.dynamics
+        w, x, y, z = dyn.quaternion_tuple
+        p, q, r = dyn.rates_tuple
+        roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+        pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        self._send(self._mav.attitude_encode(self._srv.t_us // 1000, roll, pitch, yaw, p, q, r))
+
+    def emit_attitude_quaternion(self):
+        dyn = self.plant.dynamics
+        w, x, y, z = dyn.quaternion_tuple
+        p, q, r = dyn.rates_tuple
+        msg = self._mav.attitude_quaternion_encode(self._srv.t_us // 1000, w, x, y, z, p, q, r)
+        self._send(msg)
+        return msg
+
+    def emit_local_position_ned(self) -> None:
+        """LOCAL_POSITION_NED's stream is the STATE SAMPLE."""
+        self.emit_sample()
+
+    def emit_sample(self, resend: bool = False) -> None:
+        t = self._srv.t_us
+        st = self.table
+        aq = self.emit_attitude_quaternion()
+        odom = self.emit_odometry()
+        dyn = self.plant.dynamics
+        px, py, pz = dyn.position_tuple
+        vx, vy, vz = dyn.velocity_tuple
+        lpn = self._mav.local_position_ned_encode(t // 1000, px, py, pz, vx, vy, vz)
+        if resend:
+            self._send(lpn)
+            return
+        t_ms = t // 1000
+        if self._srv.gate is not None:
+            sm = self.sample_msgs
+            sm[t_ms] = (aq, odom, lpn)
+            if len(sm) > 256:
+                for k in sorted(sm)[:128]:
+                    del sm[k]
+        self._send(lpn, sample_ms=t_ms)
+        for m in (MSG_AQ, MSG_ODOM):
+            if st[m][0] > 0:
+                st[m][1] = t + st[m][0]
+
+    def emit_odometry(self):
+        dyn = self.plant.dynamics
+        w, x, y, z = dyn.quaternion_tuple
+        p, q, r = dyn.rates_tuple
+        px, py, pz = dyn.position_tuple
+        vn, ve, vd = dyn.velocity_tuple
+        # velocity NED -> body FRD: v_b = R^T v_n
+        r00 = 1 - 2 * (y * y + z * z); r01 = 2 * (x * y - w * z); r02 = 2 * (x * z + w * y)
+        r10 = 2 * (x * y + w * z); r11 = 1 - 2 * (x * x + z * z); r12 = 2 * (y * z - w * x)
+        r20 = 2 * (x * z - w * y); r21 = 2 * (y * z + w * x); r22 = 1 - 2 * (x * x + y * y)
+        vbx = r00 * vn + r10 * ve + r20 * vd
+        vby = r01 * vn + r11 * ve + r21 * vd
+        vbz = r02 * vn + r12 * ve + r22 * vd
+        msg = self._mav.odometry_encode(self._srv.t_us, mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_FRD,
+                                        px, py, pz, (w, x, y, z), vbx, vby, vbz, p, q, r,
+                                        _NAN21, _NAN21, 0, mav.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+        self._send(msg)
+        return msg
+
+    def _latlon(self) -> tuple[int, int, float]:
+        px, py, pz = self.plant.dynamics.position_tuple
+        lat0, lon0, alt0 = self._srv.home
+        lat = lat0 + math.degrees(px / EARTH_RADIUS_M)
+        lon = lon0 + math.degrees(py / (EARTH_RADIUS_M * self._cos_lat))
+        return int(round(lat * 1e7)), int(round(lon * 1e7)), alt0 - pz
+
+    def emit_global_position_int(self) -> None:
+        lat, lon, alt = self._latlon()
+        dyn = self.plant.dynamics
+        vn, ve, vd = dyn.velocity_tuple
+        w, x, y, z = dyn.quaternion_tuple
+        hdg = math.degrees(math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))) % 360.0
+        rel = -dyn.position_tuple[2]
+        self._send(self._mav.global_position_int_encode(
+            self._srv.t_us // 1000, lat, lon, int(round(alt * 1000)), int(round(rel * 1000)),
+            _i16(vn * 100), _i16(ve * 100), _i16(vd * 100), int(hdg * 100) % 36000))
+
+    def emit_altitude(self) -> None:
+        rel = -self.plant.dynamics.position_tuple[2]
+        amsl = self._srv.home[2] + rel
+        self._send(self._mav.altitude_encode(self._srv.t_us, amsl, amsl, rel, rel, math.nan, rel))
+
+    def emit_extended_sys_state(self) -> None:
+        self._send(self._mav.extended_sys_state_encode(mav.MAV_VTOL_STATE_MC, self.commander.landed_state))
+
+    def emit_sys_status(self) -> None:
+        c = self.commander
+        health = _SENSORS | (mav.MAV_SYS_STATUS_PREARM_CHECK if c.prearm_ok else 0)
+        b = c.battery
+        self._send(self._mav.sys_status_encode(
+            _SENSORS | mav.MAV_SYS_STATUS_PREARM_CHECK, _SENSORS | mav.MAV_SYS_STATUS_PREARM_CHECK, health,
+            100, int(b.voltage_v * 1000), int(b.current_a * 100), int(round(b.remaining * 100)),
+            0, 0, 0, 0, 0, 0))
+
+    def emit_home_position(self) -> None:
+        lat0, lon0, alt0 = self._srv.home
+        self._send(self._mav.home_position_encode(int(round(lat0 * 1e7)), int(round(lon0 * 1e7)),
+                                                  int(round(alt0 * 1000)), 0.0, 0.0, 0.0, (1.0, 0.0, 0.0, 0.0),
+                                                  0.0, 0.0, 0.0, self._srv.t_us))
+
+    def emit_battery_status(self) -> None:
+        b = self.commander.battery
+        cell_mv = int(b.voltage_v * 1000 / b.cells)
+        volts = [cell_mv] * b.cells + [65535] * (10 - b.cells)
+        self._send(self._mav.battery_status_encode(
+            0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, 2500, volts, int(b.current_a * 100),
+            int(b.used_mah), -1, int(round(b.remaining * 100))))
+
+    def emit_debug_vect(self) -> None:
+        fx, fy, fz = (float(v) for v in self.plant.disturbance_force_ned_n)
+        tx, ty, tz = (float(v) for v in self.plant.disturbance_torque_frd_n_m)
+        self._send(self._mav.debug_vect_encode(b"DIST_F", self._srv.t_us, fx, fy, fz))
+        self._send(self._mav.debug_vect_encode(b"DIST_T", self._srv.t_us, tx, ty, tz))
+
+    def emit_autopilot_version(self) -> None:
+        px4 = self.personality.name == "px4"
+        caps = (mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+        if px4:
+            caps |= mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | 1024   # 1024: SET_ACTUATOR_TARGET
+            version = (1 << 24) | (15 << 16) | (0 << 8) | 255                 # v1.15.0 release
+        else:
+            caps |= mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+            version = (4 << 24) | (5 << 16) | (0 << 8) | 255                  # 4.5.0 official
+        self._send(self._mav.autopilot_version_encode(
+            caps, version, version, 0, 0, b"mock\0\0\0\0", b"\0" * 8, b"\0" * 8, 0, 0,
+            0x4D4F434B00000000 | self._srv.options.sysid))
