@@ -128,8 +128,11 @@ async def _fuzz_during_flight(n: int, signing: bool, tmp_path=None):
         while st.rx_datagrams < n + sent_by_flyer[0] and time.monotonic() < deadline + 5:
             await asyncio.sleep(0.001)
         wall = time.perf_counter() - wall0
-        await asyncio.sleep(0.2)
-        # every datagram arrived and is in exactly one bucket
+        # every datagram arrived and is in exactly one bucket; the flying peer keeps sending, so compare at a
+        # moment when none of its datagrams is still in the socket buffer (both counters read in one loop turn)
+        deadline = time.monotonic() + 3.0
+        while st.rx_datagrams != n + sent_by_flyer[0] and time.monotonic() < deadline:
+            await asyncio.sleep(0.001)
         total = n + sent_by_flyer[0]
         assert st.rx_datagrams == total, (st.rx_datagrams, total)
         assert st.rx_parsed == total
