@@ -41,14 +41,22 @@ def _address(text: str) -> tuple[str, int]:
     return host, p
 
 
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v > 0.0):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a positive number")
-    return v
+def _number_in(lo: float, hi: float, what: str, lo_open: bool = False):
+    """An argparse type: a finite number in [lo, hi] ((lo, hi] with lo_open), else a one-line error."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not (math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
+            raise argparse.ArgumentTypeError(f"{text!r} must be {what}")
+        return v
+    return parse
+
+
+_positive = _number_in(0.0, math.inf, "a positive number", lo_open=True)
+_probability = _number_in(0.0, 1.0, "a probability in 0..1")
+_milliseconds = _number_in(0.0, 60000.0, "in 0..60000 ms")
 
 
 def _seed(text: str) -> int:
@@ -58,26 +66,6 @@ def _seed(text: str) -> int:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
     if not 0 <= v < 2 ** 32:
         raise argparse.ArgumentTypeError(f"{text!r} must be in 0..4294967295")
-    return v
-
-
-def _probability(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and 0.0 <= v <= 1.0):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a probability in 0..1")
-    return v
-
-
-def _milliseconds(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and 0.0 <= v <= 60000.0):
-        raise argparse.ArgumentTypeError(f"{text!r} must be in 0..60000 ms")
     return v
 
 
