@@ -7,13 +7,17 @@ Conventions (as MAVLink and PX4):
 - Euler angles are intrinsic Z-Y-X (yaw, pitch, roll), in radians.
 
 ENU/FLU conversions exist only for the edges (plots in z-up, ROS-style users); nothing inside converts.
-Scalar math on tiny arrays is written out by hand: it is several times faster than generic numpy calls.
+Scalar math on tiny arrays is written out by hand: it is several times faster than generic numpy calls. The scalar
+forms used by the hot kernels (`quat_to_euler_tuple`, `rotation_to_quat_tuple`, `wrap_pi`) are compiled with numba
+(`offboard.jit.njit`): callable from Python as before and inlined into the compiled controller tick.
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
+
+from .jit import njit
 
 GRAVITY_M_S2 = 9.80665
 
@@ -44,6 +48,7 @@ def rotation_to_quat(r) -> np.ndarray:
                                            r[2][0], r[2][1], r[2][2]))
 
 
+@njit
 def rotation_to_quat_tuple(m00: float, m01: float, m02: float, m10: float, m11: float, m12: float,
                            m20: float, m21: float, m22: float) -> tuple[float, float, float, float]:
     """Scalar form of `rotation_to_quat` for hot paths: unit (w, x, y, z) with w >= 0."""
@@ -84,6 +89,7 @@ def quat_to_euler(q: np.ndarray) -> np.ndarray:
     return np.array(quat_to_euler_tuple(float(q[0]), float(q[1]), float(q[2]), float(q[3])))
 
 
+@njit
 def quat_to_euler_tuple(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
     """Scalar form of `quat_to_euler` for hot paths."""
     roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
@@ -146,6 +152,7 @@ def body_rates_to_euler_rates(roll_rad: float, pitch_rad: float, omega_frd: np.n
     ])
 
 
+@njit
 def wrap_pi(angle_rad: float) -> float:
     """Angle wrapped to [-pi, pi)."""
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi

@@ -13,7 +13,14 @@ rotational M as well.
   desired roll/pitch smoothed into references with derivatives, rotational u_eta -> body torques;
 - 'attitude': the translational channels only; attitude + normalized thrust for the autopilot's inner loop.
 
-The tick is written in scalar math (3-vectors as floats): numpy's per-call cost dominates on vectors this short.
+Compiled (numba, `offboard.jit.njit`): the whole tick is one call of `tick`, which composes the compiled pieces of
+the other modules (model terms, allocation, the reference filter, the auxiliary-form observer step, frames) and
+`channel` (one channel of the law); numba inlines them into one machine-code function. Controller, filter and
+observer keep their parameters and state in float arrays (slots named by module constants) that the kernel reads
+and updates in place; `update` only passes them with the sample and builds the `ControlOutput`. Plain Python
+around the kernel: the acceleration-form observer (its estimate is passed in) and, with an input delay, the
+observer's history of recorded inputs. Compiled and plain-Python runs (NUMBA_DISABLE_JIT=1) agree to rounding:
+numba's libm calls may differ from CPython's in the last bit (tests/unit/test_law_compiled.py).
 """
 from __future__ import annotations
 
@@ -21,15 +28,36 @@ import math
 
 import numpy as np
 
-from ..frames import quat_to_euler_tuple, rotation_to_quat_tuple
-from .allocation import Allocator
-from .model import UnifiedModel
-from .observer import DisturbanceObserver
-from .reference_filter import SecondOrderReferenceFilter
+from ..frames import quat_to_euler_tuple, rotation_to_quat_tuple, wrap_pi
+from ..jit import njit
+from .allocation import Allocator, normalized_thrust, thrust_and_attitude_rows, thrust_and_torque
+from .model import (MODEL_MASS_KG, MODEL_WEIGHT_N, UnifiedModel, float6, model_terms, rotational_effort,
+                    translational_terms, wt_mul, wt_solve)
+from .observer import OBS_STATE_SIZE, DisturbanceObserver, observer_estimate, observer_record, observer_step
+from .reference_filter import SecondOrderReferenceFilter, filter_output, filter_update
 from .sliding import wrap_angle_error
 from .types import ControlOutput, Reference, VehicleState
 
-TWO_PI = 2.0 * math.pi
+# rows of the gain array (5 x 6, one column per channel x, y, z, roll, pitch, yaw)
+GAIN_LAMBDA_PER_S = 0           # Lambda
+GAIN_K_SWITCH = 1               # K (m/s^2, rad/s^2)
+GAIN_BOUNDARY_LAYER = 2         # phi of sat(s / phi) (SMC)
+GAIN_KAPPA = 3                  # kappa of tanh(kappa s) (SMC+DO)
+GAIN_K_LINEAR_PER_S = 4         # K_s
+
+# how the tick gets d^
+OBSERVER_NONE = 0               # SMC: d^ = 0
+OBSERVER_COMPILED = 1           # the auxiliary-form observer steps inside the tick
+OBSERVER_GIVEN = 2              # d^ computed before the tick (acceleration form, in its state); the tick records
+                                # the input
+
+# slots of the controller's state array
+CTRL_HAS_T_PREV = 0             # 1.0 after the first tick since reset
+CTRL_T_PREV = 1                 # time of the previous tick (s)
+CTRL_STATE_SIZE = 2
+
+_ZERO3 = (0.0, 0.0, 0.0)
+_ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 class SlidingModeGains:
@@ -42,30 +70,157 @@ class SlidingModeGains:
         self.kappa = tuple(float(v) for v in kappa)
         self.k_linear_per_s = tuple(float(v) for v in k_linear_per_s)
 
+    def array(self) -> np.ndarray:
+        """The gains as the kernels take them: 5 x 6, rows GAIN_*."""
+        g = np.empty((5, 6))
+        g[GAIN_LAMBDA_PER_S], g[GAIN_K_SWITCH], g[GAIN_BOUNDARY_LAYER] = (self.lambda_per_s, self.k_switch,
+                                                                          self.boundary_layer)
+        g[GAIN_KAPPA], g[GAIN_K_LINEAR_PER_S] = self.kappa, self.k_linear_per_s
+        return g
+
+
+@njit
+def state_coordinates(position_ned_m, velocity_ned_m_s, quaternion, rates_frd_rad_s) -> tuple[tuple, tuple]:
+    """(q, q') = ((p_ned, roll, pitch, yaw), (v_ned, Euler rates)) as 6-tuples of floats (m, rad, m/s, rad/s)
+    from a state sample's vectors (quaternion [w, x, y, z] FRD -> NED, body rates FRD)."""
+    roll, pitch, yaw = quat_to_euler_tuple(float(quaternion[0]), float(quaternion[1]), float(quaternion[2]),
+                                           float(quaternion[3]))
+    p, q, r = float(rates_frd_rad_s[0]), float(rates_frd_rad_s[1]), float(rates_frd_rad_s[2])
+    cr, sr, cp = math.cos(roll), math.sin(roll), math.cos(pitch)
+    tp = math.sin(pitch) / cp
+    return ((float(position_ned_m[0]), float(position_ned_m[1]), float(position_ned_m[2]), roll, pitch, yaw),
+            (float(velocity_ned_m_s[0]), float(velocity_ned_m_s[1]), float(velocity_ned_m_s[2]),
+             p + sr * tp * q + cr * tp * r, cr * q - sr * r, (sr * q + cr * r) / cp))
+
 
 def generalized_coordinates(state: VehicleState) -> tuple[np.ndarray, np.ndarray]:
     """(q, q') = ([p_ned, roll, pitch, yaw], [v_ned, Euler rates]) of a state sample."""
-    q, q_dot = _generalized(state)
+    q, q_dot = state_coordinates(*_vectors(state.position_ned_m, state.velocity_ned_m_s, state.quaternion,
+                                           state.rates_frd_rad_s))
     return np.array(q), np.array(q_dot)
 
 
-def _generalized(state: VehicleState) -> tuple[tuple, tuple]:
-    qw, qx, qy, qz = _floats(state.quaternion)
-    roll, pitch, yaw = quat_to_euler_tuple(qw, qx, qy, qz)
-    p, q, r = _floats(state.rates_frd_rad_s)
-    cr, sr, cp = math.cos(roll), math.sin(roll), math.cos(pitch)
-    tp = math.sin(pitch) / cp
-    eta_dot = (p + sr * tp * q + cr * tp * r, cr * q - sr * r, (sr * q + cr * r) / cp)
-    return tuple(_floats(state.position_ned_m)) + (roll, pitch, yaw), tuple(_floats(state.velocity_ned_m_s)) + eta_dot
+@njit
+def channel(gains: np.ndarray, i: int, use_tanh: bool, e: float, e_dot: float, qd_ddot: float
+            ) -> tuple[float, float]:
+    """(commanded acceleration, s) of channel i: q_d'' - Lambda e' - K_s s - K sw(s), s = e' + Lambda e;
+    sw = tanh(kappa s) (SMC+DO) or sat(s / phi) (SMC)."""
+    lam = float(gains[GAIN_LAMBDA_PER_S, i])
+    s = e_dot + lam * e
+    if use_tanh:
+        sw = math.tanh(float(gains[GAIN_KAPPA, i]) * s)
+    else:
+        x = s / float(gains[GAIN_BOUNDARY_LAYER, i])
+        sw = -1.0 if x < -1.0 else 1.0 if x > 1.0 else x
+    k_linear, k_switch = float(gains[GAIN_K_LINEAR_PER_S, i]), float(gains[GAIN_K_SWITCH, i])
+    return qd_ddot - lam * e_dot - k_linear * s - k_switch * sw, s
 
 
-def _floats(v) -> list:
-    """Python floats of a vector (numpy scalars make every later operation several times slower)."""
-    return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
+@njit
+def unified_law(model_params: np.ndarray, gains: np.ndarray, use_tanh: bool, q, q_dot, q_d, q_d_dot, q_d_ddot,
+                d_hat) -> tuple[tuple, tuple]:
+    """The paper's law on all six channels of the fully actuated model (no allocation): (u, s), 6 each."""
+    e = (q[0] - q_d[0], q[1] - q_d[1], q[2] - q_d[2],
+         wrap_pi(q[3] - q_d[3]), wrap_pi(q[4] - q_d[4]), wrap_pi(q[5] - q_d[5]))
+    a0, s0 = channel(gains, 0, use_tanh, e[0], q_dot[0] - q_d_dot[0], q_d_ddot[0])
+    a1, s1 = channel(gains, 1, use_tanh, e[1], q_dot[1] - q_d_dot[1], q_d_ddot[1])
+    a2, s2 = channel(gains, 2, use_tanh, e[2], q_dot[2] - q_d_dot[2], q_d_ddot[2])
+    a3, s3 = channel(gains, 3, use_tanh, e[3], q_dot[3] - q_d_dot[3], q_d_ddot[3])
+    a4, s4 = channel(gains, 4, use_tanh, e[4], q_dot[4] - q_d_dot[4], q_d_ddot[4])
+    a5, s5 = channel(gains, 5, use_tanh, e[5], q_dot[5] - q_d_dot[5], q_d_ddot[5])
+    t = model_terms(model_params, q, q_dot)
+    tau = rotational_effort(model_params, t, (a3, a4, a5))
+    rot = wt_mul(t.cr, t.sr, t.cp, t.sp, tau[0], tau[1], tau[2])
+    m, weight_n = float(model_params[MODEL_MASS_KG]), float(model_params[MODEL_WEIGHT_N])
+    u = (m * a0 - d_hat[0], m * a1 - d_hat[1], m * a2 - weight_n - d_hat[2],
+         rot[0] - d_hat[3], rot[1] - d_hat[4], rot[2] - d_hat[5])
+    return u, (s0, s1, s2, s3, s4, s5)
 
 
-def _wrap(a: float) -> float:
-    return (a + math.pi) % TWO_PI - math.pi
+@njit
+def tick(model_params: np.ndarray, alloc_params: np.ndarray, gains: np.ndarray, use_tanh: bool,
+         torque_output: bool, filter_omega_rad_s: float, filter_state: np.ndarray, ctrl_state: np.ndarray,
+         observer_mode: int, observer_params: np.ndarray, observer_state: np.ndarray,
+         t_s: float, position_ned_m, velocity_ned_m_s, quaternion, rates_frd_rad_s,
+         ref_position_ned_m, ref_velocity_ned_m_s, ref_acceleration_ned_m_s2,
+         yaw_ref_rad: float, yaw_rate_ref_rad_s: float, yaw_acceleration_ref_rad_s2: float) -> tuple:
+    """One controller tick (see `SlidingModeController.update`): state sample at t_s (s) and reference -> the
+    fields of the `ControlOutput` after (t_s, output): (u, u_applied, d_hat, s, error, q_d, thrust_n,
+    thrust_normalized, attitude_sp, torque_frd_n_m, saturated). Updates filter, controller and observer state."""
+    dt_s = 0.0
+    if ctrl_state[CTRL_HAS_T_PREV] != 0.0:
+        dt_s = max(t_s - float(ctrl_state[CTRL_T_PREV]), 0.0)
+    ctrl_state[CTRL_HAS_T_PREV] = 1.0
+    ctrl_state[CTRL_T_PREV] = t_s
+    q, q_dot = state_coordinates(position_ned_m, velocity_ned_m_s, quaternion, rates_frd_rad_s)
+    if torque_output:
+        terms = model_terms(model_params, q, q_dot)
+    else:
+        terms = translational_terms(model_params, q, q_dot)
+    d = _ZERO6
+    if observer_mode == OBSERVER_COMPILED:
+        d = observer_step(observer_params, observer_state, t_s, q, q_dot, terms.momentum, terms.explained_rate)
+    elif observer_mode == OBSERVER_GIVEN:
+        d = observer_estimate(observer_state)
+
+    # translational channels -> thrust force u_p (NED) -> thrust + attitude setpoint
+    rp0, rp1, rp2 = float(ref_position_ned_m[0]), float(ref_position_ned_m[1]), float(ref_position_ned_m[2])
+    rv0, rv1, rv2 = float(ref_velocity_ned_m_s[0]), float(ref_velocity_ned_m_s[1]), float(ref_velocity_ned_m_s[2])
+    ra0, ra1, ra2 = (float(ref_acceleration_ned_m_s2[0]), float(ref_acceleration_ned_m_s2[1]),
+                     float(ref_acceleration_ned_m_s2[2]))
+    m, weight_n = float(model_params[MODEL_MASS_KG]), float(model_params[MODEL_WEIGHT_N])
+    a0, s0 = channel(gains, 0, use_tanh, q[0] - rp0, q_dot[0] - rv0, ra0)
+    a1, s1 = channel(gains, 1, use_tanh, q[1] - rp1, q_dot[1] - rv1, ra1)
+    a2, s2 = channel(gains, 2, use_tanh, q[2] - rp2, q_dot[2] - rv2, ra2)
+    u_p = (m * a0 - d[0], m * a1 - d[1], m * a2 - weight_n - d[2])
+    thrust_n, r_sp, limited = thrust_and_attitude_rows(alloc_params, u_p[0], u_p[1], u_p[2], yaw_ref_rad)
+    roll_sp = math.atan2(r_sp[7], r_sp[8])
+    pitch_sp = math.asin(max(-1.0, min(1.0, -r_sp[6])))
+    roll_d, pitch_d = roll_sp, pitch_sp            # the roll/pitch reference tracked (filtered in torque output)
+    # body z axis of the measured attitude (third column of R): the applied thrust acts along it
+    qw, qx, qy, qz = float(quaternion[0]), float(quaternion[1]), float(quaternion[2]), float(quaternion[3])
+    bz = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
+    torque = _ZERO3
+    u_eta = s_eta = u_eta_applied = _ZERO3
+
+    if torque_output:
+        filter_update(filter_omega_rad_s, filter_state, (roll_sp, pitch_sp), dt_s)
+        roll_d, roll_d_dot, roll_d_ddot = filter_output(filter_state, 0)
+        pitch_d, pitch_d_dot, pitch_d_ddot = filter_output(filter_state, 1)
+        a3, s3 = channel(gains, 3, use_tanh, wrap_pi(q[3] - roll_d), q_dot[3] - roll_d_dot, roll_d_ddot)
+        a4, s4 = channel(gains, 4, use_tanh, wrap_pi(q[4] - pitch_d), q_dot[4] - pitch_d_dot, pitch_d_ddot)
+        a5, s5 = channel(gains, 5, use_tanh, wrap_pi(q[5] - yaw_ref_rad), q_dot[5] - yaw_rate_ref_rad_s,
+                         yaw_acceleration_ref_rad_s2)
+        s_eta = (s3, s4, s5)
+        cr, sr, cp, sp = terms.cr, terms.sr, terms.cp, terms.sp
+        tau_ff = rotational_effort(model_params, terms, (a3, a4, a5))
+        g_ff = wt_mul(cr, sr, cp, sp, tau_ff[0], tau_ff[1], tau_ff[2])
+        u_eta = (g_ff[0] - d[3], g_ff[1] - d[4], g_ff[2] - d[5])
+        comp = wt_solve(cr, sr, cp, sp, d[3], d[4], d[5])   # W^-T d^: the estimate as body torque
+        thrust_n, torque, limited_t = thrust_and_torque(alloc_params, thrust_n, tau_ff[0] - comp[0],
+                                                        tau_ff[1] - comp[1], tau_ff[2] - comp[2])
+        limited = limited or limited_t
+        u_eta_applied = wt_mul(cr, sr, cp, sp, torque[0], torque[1], torque[2])
+
+    u_applied = (-thrust_n * bz[0], -thrust_n * bz[1], -thrust_n * bz[2],
+                 u_eta_applied[0], u_eta_applied[1], u_eta_applied[2])
+    if observer_mode != OBSERVER_NONE:
+        observer_record(observer_state, u_applied)
+    q_d = (rp0, rp1, rp2, roll_d, pitch_d, yaw_ref_rad)
+    error = (q[0] - rp0, q[1] - rp1, q[2] - rp2,
+             wrap_pi(q[3] - roll_d), wrap_pi(q[4] - pitch_d), wrap_pi(q[5] - yaw_ref_rad))
+    attitude_sp = rotation_to_quat_tuple(r_sp[0], r_sp[1], r_sp[2], r_sp[3], r_sp[4], r_sp[5],
+                                         r_sp[6], r_sp[7], r_sp[8])
+    return (u_p + u_eta, u_applied, d, (s0, s1, s2) + s_eta, error, q_d, thrust_n,
+            normalized_thrust(alloc_params, thrust_n), attitude_sp, torque, limited)
+
+
+_ndarray = np.ndarray
+
+
+def _vectors(*vectors) -> tuple:
+    """The vectors as the kernel takes them: numpy arrays pass, anything else becomes a float array."""
+    return tuple(v if type(v) is _ndarray else np.asarray(v, dtype=float) for v in vectors)
 
 
 class SlidingModeController:
@@ -83,98 +238,54 @@ class SlidingModeController:
         self.switching_mode = switching_mode
         self.output = output
         self.attitude_filter = SecondOrderReferenceFilter(attitude_filter_rad_s, 2)
-        self._t_prev: float | None = None
+        self.state = np.zeros(CTRL_STATE_SIZE)
+        if observer is None:
+            self._observer_mode = OBSERVER_NONE
+            obs_params, obs_state = np.zeros((3, 6)), np.zeros(OBS_STATE_SIZE)
+        else:
+            self._observer_mode = OBSERVER_COMPILED if observer.form == "auxiliary" else OBSERVER_GIVEN
+            obs_params, obs_state = observer.params, observer.state
+        self._gain_array = gains.array()
+        # the kernel's arguments that stay the same from tick to tick (arrays updated in place)
+        self._fixed_args = (model.params, allocator.params, self._gain_array, switching_mode == "tanh",
+                            output == "torque", self.attitude_filter.omega, self.attitude_filter.state, self.state,
+                            self._observer_mode, obs_params, obs_state)
 
     def reset(self) -> None:
         """Drop all history (observer included), e.g. when the autopilot takes control back."""
-        self._t_prev = None
+        self.state[:] = 0.0
         self.attitude_filter.reset()
         if self.observer is not None:
             self.observer.reset()
 
-    def _channel(self, i: int, e: float, e_dot: float, qd_ddot: float) -> tuple[float, float]:
-        """(commanded acceleration, s) of channel i: q_d'' - Lambda e' - K_s s - K sw(s)."""
-        g = self.gains
-        s = e_dot + g.lambda_per_s[i] * e
-        if self.switching_mode == "tanh":
-            sw = math.tanh(g.kappa[i] * s)
-        else:
-            x = s / g.boundary_layer[i]
-            sw = -1.0 if x < -1.0 else 1.0 if x > 1.0 else x
-        return qd_ddot - g.lambda_per_s[i] * e_dot - g.k_linear_per_s[i] * s - g.k_switch[i] * sw, s
-
     def generalized_law(self, q, q_dot, q_d, q_d_dot, q_d_ddot, d_hat=None) -> tuple[np.ndarray, np.ndarray]:
         """The paper's law on all six channels of the fully actuated model (no allocation): (u, s)."""
-        d = (0.0,) * 6 if d_hat is None else tuple(float(v) for v in d_hat)
-        e = [float(q[i] - q_d[i]) for i in range(6)]
-        for i in (3, 4, 5):
-            e[i] = _wrap(e[i])
-        acc, s = zip(*(self._channel(i, e[i], float(q_dot[i] - q_d_dot[i]), float(q_d_ddot[i])) for i in range(6)))
-        t = self.model.terms(q, q_dot)
-        tau = self.model.rotational_effort(t, acc[3:])
-        rot = self.model.wt_mul(t.cr, t.sr, t.cp, t.sp, *tau)
-        m = self.model.mass_kg
-        u = (m * acc[0] - d[0], m * acc[1] - d[1], m * acc[2] - self.model.weight_n - d[2],
-             rot[0] - d[3], rot[1] - d[4], rot[2] - d[5])
+        u, s = unified_law(self.model.params, self._gain_array, self.switching_mode == "tanh", float6(q),
+                           float6(q_dot), float6(q_d), float6(q_d_dot), float6(q_d_ddot),
+                           _ZERO6 if d_hat is None else float6(d_hat))
         return np.array(u), np.array(s)
 
     def update(self, t_s: float, state: VehicleState, ref: Reference) -> ControlOutput:
         """One tick: state sample at t_s (s, autopilot time) and reference -> setpoint and diagnostics."""
-        dt_s = 0.0 if self._t_prev is None else max(t_s - self._t_prev, 0.0)
-        self._t_prev = t_s
-        model, alloc = self.model, self.allocator
-        q, q_dot = _generalized(state)
-        terms = model.terms(q, q_dot) if self.output == "torque" else model.translational_terms(q, q_dot)
-        d = (0.0,) * 6
-        if self.observer is not None:
-            d = self.observer.update(t_s, q, q_dot, state.acceleration_ned_m_s2, terms)
-
-        # translational channels -> thrust force u_p (NED) -> thrust + attitude setpoint
-        rp, rv, ra = _floats(ref.position_ned_m), _floats(ref.velocity_ned_m_s), _floats(ref.acceleration_ned_m_s2)
-        m = model.mass_kg
-        a0, s0 = self._channel(0, q[0] - rp[0], q_dot[0] - rv[0], ra[0])
-        a1, s1 = self._channel(1, q[1] - rp[1], q_dot[1] - rv[1], ra[1])
-        a2, s2 = self._channel(2, q[2] - rp[2], q_dot[2] - rv[2], ra[2])
-        u_p = (m * a0 - d[0], m * a1 - d[1], m * a2 - model.weight_n - d[2])
-        yaw_ref = float(ref.yaw_rad)
-        thrust_n, r_sp, limited = alloc.thrust_and_attitude_rows(u_p[0], u_p[1], u_p[2], yaw_ref)
-        roll_sp = math.atan2(r_sp[7], r_sp[8])
-        pitch_sp = math.asin(max(-1.0, min(1.0, -r_sp[6])))
-        q_d = [rp[0], rp[1], rp[2], roll_sp, pitch_sp, yaw_ref]
-        # body z axis of the measured attitude (third column of R): the applied thrust acts along it
-        qw, qx, qy, qz = _floats(state.quaternion)
-        bz = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
-        torque = (0.0, 0.0, 0.0)
-        u_eta = s_eta = (0.0, 0.0, 0.0)
-        u_eta_applied = (0.0, 0.0, 0.0)
-
-        if self.output == "torque":
-            (fr, fp), (fr_d, fp_d), (fr_dd, fp_dd) = self.attitude_filter.update((roll_sp, pitch_sp), dt_s)
-            q_d[3], q_d[4] = fr, fp
-            a3, s3 = self._channel(3, _wrap(q[3] - fr), q_dot[3] - fr_d, fr_dd)
-            a4, s4 = self._channel(4, _wrap(q[4] - fp), q_dot[4] - fp_d, fp_dd)
-            a5, s5 = self._channel(5, _wrap(q[5] - yaw_ref), q_dot[5] - float(ref.yaw_rate_rad_s),
-                                   float(ref.yaw_acceleration_rad_s2))
-            s_eta = (s3, s4, s5)
-            cr, sr, cp, sp = terms.cr, terms.sr, terms.cp, terms.sp
-            tau_ff = model.rotational_effort(terms, (a3, a4, a5))
-            g_ff = model.wt_mul(cr, sr, cp, sp, *tau_ff)
-            u_eta = (g_ff[0] - d[3], g_ff[1] - d[4], g_ff[2] - d[5])
-            comp = model.wt_solve(cr, sr, cp, sp, d[3], d[4], d[5])   # W^-T d^: the estimate as body torque
-            torque_req = (tau_ff[0] - comp[0], tau_ff[1] - comp[1], tau_ff[2] - comp[2])
-            thrust_n, torque, limited_t = alloc.thrust_and_torque(thrust_n, torque_req)
-            limited = limited or limited_t
-            u_eta_applied = model.wt_mul(cr, sr, cp, sp, *torque)
-
-        u_applied = (-thrust_n * bz[0], -thrust_n * bz[1], -thrust_n * bz[2]) + u_eta_applied
-        if self.observer is not None:
-            self.observer.record_input(u_applied)
-        error = [q[i] - q_d[i] for i in range(6)]
-        for i in (3, 4, 5):
-            error[i] = _wrap(error[i])
-        return ControlOutput(t_s, self.output, u_p + u_eta, u_applied, d, (s0, s1, s2) + s_eta, error, q_d,
-                             thrust_n, alloc.normalized_thrust(thrust_n), rotation_to_quat_tuple(*r_sp), torque,
-                             limited)
+        pos, vel, quat, rates = state.position_ned_m, state.velocity_ned_m_s, state.quaternion, state.rates_frd_rad_s
+        rp, rv, ra = ref.position_ned_m, ref.velocity_ned_m_s, ref.acceleration_ned_m_s2
+        if (type(pos) is not _ndarray or type(vel) is not _ndarray or type(quat) is not _ndarray
+                or type(rates) is not _ndarray or type(rp) is not _ndarray or type(rv) is not _ndarray
+                or type(ra) is not _ndarray):
+            pos, vel, quat, rates, rp, rv, ra = _vectors(pos, vel, quat, rates, rp, rv, ra)
+        t = float(t_s)
+        obs = self.observer
+        if obs is not None:
+            if self._observer_mode == OBSERVER_GIVEN:      # plain Python; the tick reads d^ from its state
+                q, q_dot = state_coordinates(pos, vel, quat, rates)
+                obs.update(t, q, q_dot, state.acceleration_ned_m_s2)
+            elif obs.input_delay_s > 0.0:
+                obs.prepare_step(t)
+        out = tick(*self._fixed_args, t, pos, vel, quat, rates, rp, rv, ra,
+                   float(ref.yaw_rad), float(ref.yaw_rate_rad_s), float(ref.yaw_acceleration_rad_s2))
+        if obs is not None and obs.input_delay_s > 0.0 and math.isfinite(sum(out[1])):
+            obs.recorded(out[1])
+        return ControlOutput(t_s, self.output, *out)
 
 
 __all__ = ["SlidingModeController", "SlidingModeGains", "generalized_coordinates", "wrap_angle_error"]

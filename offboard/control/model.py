@@ -5,9 +5,11 @@ q = [x, y, z, roll, pitch, yaw] with the position in NED (m) and Z-Y-X Euler ang
 - rotational block from the Euler kinematics omega_frd = W(eta) eta':  M = W^T J W,
   C eta' = W^T (J W' eta' + omega x J omega), u_eta = W^T tau_frd.
 
-The per-tick quantities are computed once, in scalar math (the vectors are 3 long: Python floats beat numpy calls
-by an order of magnitude there), as a `ModelTerms`; law and observer both read it. The matrix forms (`mass_matrix`,
-`coriolis_matrix`) exist for tests and analysis.
+The per-tick quantities are computed once, in scalar math, as a `ModelTerms`; law and observer both read it. The
+scalar functions (`model_terms`, `translational_terms`, `wt_mul`, `wt_solve`, `rotational_effort`,
+`lumped_disturbance`) are compiled with numba (`offboard.jit.njit`) and take the model's parameters as a float
+array (`UnifiedModel.params`, slots MODEL_*); `UnifiedModel` holds the parameters and calls them. The matrix forms
+(`mass_matrix`, `coriolis_matrix`) exist for tests and analysis (numpy).
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from ..frames import GRAVITY_M_S2
+from ..jit import njit
 
 Vec3 = tuple[float, float, float]
 
@@ -53,6 +56,95 @@ class ModelTerms(NamedTuple):
     explained_rate: tuple
 
 
+# slots of UnifiedModel.params
+MODEL_MASS_KG = 0
+MODEL_JX_KG_M2 = 1              # principal inertia, FRD
+MODEL_JY_KG_M2 = 2
+MODEL_JZ_KG_M2 = 3
+MODEL_WEIGHT_N = 4              # m g
+MODEL_N_PARAMS = 5
+
+
+@njit
+def wt_mul(cr: float, sr: float, cp: float, sp: float, x: float, y: float, z: float) -> Vec3:
+    """W(eta)^T v: body torque (N m, FRD) -> generalized (Euler) torque."""
+    return x, cr * y - sr * z, -sp * x + sr * cp * y + cr * cp * z
+
+
+@njit
+def wt_solve(cr: float, sr: float, cp: float, sp: float, x: float, y: float, z: float) -> Vec3:
+    """W(eta)^-T v: generalized (Euler) torque -> body torque (N m, FRD); singular at pitch = +-90 deg."""
+    tp = sp / cp
+    return (x,
+            sr * tp * x + cr * y + sr / cp * z,
+            cr * tp * x - sr * y + cr / cp * z)
+
+
+@njit
+def model_terms(params: np.ndarray, q: tuple, q_dot: tuple) -> ModelTerms:
+    """The `ModelTerms` at (q, q') (6-tuples of floats: m, rad and m/s, rad/s) for the parameters `params`."""
+    mass_kg, weight_n = float(params[MODEL_MASS_KG]), float(params[MODEL_WEIGHT_N])
+    jx, jy, jz = float(params[MODEL_JX_KG_M2]), float(params[MODEL_JY_KG_M2]), float(params[MODEL_JZ_KG_M2])
+    cr, sr = math.cos(q[3]), math.sin(q[3])
+    cp, sp = math.cos(q[4]), math.sin(q[4])
+    dr, dp, dy = q_dot[3], q_dot[4], q_dot[5]
+    o0, o1, o2 = dr - sp * dy, cr * dp + sr * cp * dy, -sr * dp + cr * cp * dy
+    h0, h1, h2 = jx * o0, jy * o1, jz * o2
+    g0, g1, g2 = o1 * h2 - o2 * h1, o2 * h0 - o0 * h2, o0 * h1 - o1 * h0
+    # rows of W': (0, 0, a02), (0, a11, a12), (0, a21, a22)
+    a02 = -cp * dp
+    a11, a12 = -sr * dr, cr * cp * dr - sr * sp * dp
+    a21, a22 = -cr * dr, -sr * cp * dr - cr * sp * dp
+    wd_etad = (a02 * dy, a11 * dp + a12 * dy, a21 * dp + a22 * dy)
+    p_eta = wt_mul(cr, sr, cp, sp, h0, h1, h2)
+    wtg = wt_mul(cr, sr, cp, sp, g0, g1, g2)
+    # h_eta = M' eta' - C eta' = W'^T J omega - W^T (omega x J omega)
+    h_eta = (-wtg[0], a11 * h1 + a21 * h2 - wtg[1], a02 * h0 + a12 * h1 + a22 * h2 - wtg[2])
+    return ModelTerms(cr, sr, cp, sp, (o0, o1, o2), (h0, h1, h2), (g0, g1, g2), wd_etad,
+                      (mass_kg * q_dot[0], mass_kg * q_dot[1], mass_kg * q_dot[2], p_eta[0], p_eta[1], p_eta[2]),
+                      (0.0, 0.0, weight_n, h_eta[0], h_eta[1], h_eta[2]))
+
+
+@njit
+def translational_terms(params: np.ndarray, q: tuple, q_dot: tuple) -> ModelTerms:
+    """`model_terms` for a controller that runs the translational channels only (attitude output): the rotational
+    entries are zero, only cos/sin of roll and pitch are real."""
+    z3 = (0.0, 0.0, 0.0)
+    mass_kg = float(params[MODEL_MASS_KG])
+    return ModelTerms(math.cos(q[3]), math.sin(q[3]), math.cos(q[4]), math.sin(q[4]), z3, z3, z3, z3,
+                      (mass_kg * q_dot[0], mass_kg * q_dot[1], mass_kg * q_dot[2], 0.0, 0.0, 0.0),
+                      (0.0, 0.0, float(params[MODEL_WEIGHT_N]), 0.0, 0.0, 0.0))
+
+
+@njit
+def rotational_effort(params: np.ndarray, t: ModelTerms, acc: Vec3) -> Vec3:
+    """J (W eta_acc + W' eta') + omega x J omega: the body torque (N m, FRD) that gives the Euler accelerations
+    `acc` (rad/s^2) at the state of `t`."""
+    cr, sr, cp, sp = t.cr, t.sr, t.cp, t.sp
+    w0 = acc[0] - sp * acc[2] + t.wd_etad[0]
+    w1 = cr * acc[1] + sr * cp * acc[2] + t.wd_etad[1]
+    w2 = -sr * acc[1] + cr * cp * acc[2] + t.wd_etad[2]
+    jx, jy, jz = float(params[MODEL_JX_KG_M2]), float(params[MODEL_JY_KG_M2]), float(params[MODEL_JZ_KG_M2])
+    return jx * w0 + t.gyro[0], jy * w1 + t.gyro[1], jz * w2 + t.gyro[2]
+
+
+@njit
+def lumped_disturbance(params: np.ndarray, q: tuple, q_dot: tuple, q_ddot: tuple, u: tuple) -> tuple:
+    """d = M q'' + C q' + G - u (6 floats; N and N m, generalized): everything the nominal model does not
+    explain."""
+    t = model_terms(params, q, q_dot)
+    tau = rotational_effort(params, t, (q_ddot[3], q_ddot[4], q_ddot[5]))
+    rot = wt_mul(t.cr, t.sr, t.cp, t.sp, tau[0], tau[1], tau[2])
+    m, weight_n = float(params[MODEL_MASS_KG]), float(params[MODEL_WEIGHT_N])
+    return (m * q_ddot[0] - u[0], m * q_ddot[1] - u[1], m * q_ddot[2] - weight_n - u[2],
+            rot[0] - u[3], rot[1] - u[4], rot[2] - u[5])
+
+
+def float6(v) -> tuple:
+    """A 6-vector (sequence or array) as a tuple of Python floats, the form the compiled functions take."""
+    return tuple(v.tolist()) if isinstance(v, np.ndarray) else tuple(float(x) for x in v)
+
+
 class UnifiedModel:
     """The generalized 6-DOF model with nominal mass (kg) and principal inertia (kg m^2, FRD)."""
 
@@ -62,61 +154,27 @@ class UnifiedModel:
         self.inertia = np.diag(self.j)
         self.weight_n = self.mass_kg * GRAVITY_M_S2
         self.gravity_vector = np.array([0.0, 0.0, -self.weight_n, 0.0, 0.0, 0.0])
+        self.params = np.empty(MODEL_N_PARAMS)
+        self.params[MODEL_MASS_KG] = self.mass_kg
+        self.params[[MODEL_JX_KG_M2, MODEL_JY_KG_M2, MODEL_JZ_KG_M2]] = self.j
+        self.params[MODEL_WEIGHT_N] = self.weight_n
 
-    # --- the hot path ----------------------------------------------------------------------------------------
+    # --- the scalar forms (compiled) -------------------------------------------------------------------------
 
     def terms(self, q: Sequence[float], q_dot: Sequence[float]) -> ModelTerms:
-        jx, jy, jz = self.j
-        cr, sr = math.cos(q[3]), math.sin(q[3])
-        cp, sp = math.cos(q[4]), math.sin(q[4])
-        dr, dp, dy = q_dot[3], q_dot[4], q_dot[5]
-        o0, o1, o2 = dr - sp * dy, cr * dp + sr * cp * dy, -sr * dp + cr * cp * dy
-        h0, h1, h2 = jx * o0, jy * o1, jz * o2
-        g0, g1, g2 = o1 * h2 - o2 * h1, o2 * h0 - o0 * h2, o0 * h1 - o1 * h0
-        # rows of W': (0, 0, a02), (0, a11, a12), (0, a21, a22)
-        a02 = -cp * dp
-        a11, a12 = -sr * dr, cr * cp * dr - sr * sp * dp
-        a21, a22 = -cr * dr, -sr * cp * dr - cr * sp * dp
-        wd_etad = (a02 * dy, a11 * dp + a12 * dy, a21 * dp + a22 * dy)
-        m = self.mass_kg
-        p_eta = self.wt_mul(cr, sr, cp, sp, h0, h1, h2)
-        wtg = self.wt_mul(cr, sr, cp, sp, g0, g1, g2)
-        # h_eta = M' eta' - C eta' = W'^T J omega - W^T (omega x J omega)
-        h_eta = (-wtg[0], a11 * h1 + a21 * h2 - wtg[1], a02 * h0 + a12 * h1 + a22 * h2 - wtg[2])
-        return ModelTerms(cr, sr, cp, sp, (o0, o1, o2), (h0, h1, h2), (g0, g1, g2), wd_etad,
-                          (m * q_dot[0], m * q_dot[1], m * q_dot[2]) + p_eta,
-                          (0.0, 0.0, self.weight_n) + h_eta)
+        """`model_terms` at (q, q')."""
+        return model_terms(self.params, float6(q), float6(q_dot))
 
     def translational_terms(self, q: Sequence[float], q_dot: Sequence[float]) -> ModelTerms:
-        """`terms` for a controller that runs the translational channels only (attitude output): the rotational
-        entries are zero, only cos/sin of roll and pitch are real."""
-        z3 = (0.0, 0.0, 0.0)
-        m = self.mass_kg
-        return ModelTerms(math.cos(q[3]), math.sin(q[3]), math.cos(q[4]), math.sin(q[4]), z3, z3, z3, z3,
-                          (m * q_dot[0], m * q_dot[1], m * q_dot[2], 0.0, 0.0, 0.0),
-                          (0.0, 0.0, self.weight_n, 0.0, 0.0, 0.0))
+        """`translational_terms` at (q, q')."""
+        return translational_terms(self.params, float6(q), float6(q_dot))
 
-    @staticmethod
-    def wt_mul(cr: float, sr: float, cp: float, sp: float, x: float, y: float, z: float) -> Vec3:
-        """W(eta)^T v: body torque -> generalized (Euler) torque."""
-        return x, cr * y - sr * z, -sp * x + sr * cp * y + cr * cp * z
+    wt_mul = staticmethod(wt_mul)
+    wt_solve = staticmethod(wt_solve)
 
-    @staticmethod
-    def wt_solve(cr: float, sr: float, cp: float, sp: float, x: float, y: float, z: float) -> Vec3:
-        """W(eta)^-T v: generalized (Euler) torque -> body torque (singular at pitch = +-90 deg)."""
-        tp = sp / cp
-        return (x,
-                sr * tp * x + cr * y + sr / cp * z,
-                cr * tp * x - sr * y + cr / cp * z)
-
-    def rotational_effort(self, t: ModelTerms, acc: Vec3) -> Vec3:
+    def rotational_effort(self, t: ModelTerms, acc: Sequence[float]) -> Vec3:
         """J (W eta_acc + W' eta') + omega x J omega: the body torque that gives Euler accelerations `acc`."""
-        cr, sr, cp, sp = t.cr, t.sr, t.cp, t.sp
-        w0 = acc[0] - sp * acc[2] + t.wd_etad[0]
-        w1 = cr * acc[1] + sr * cp * acc[2] + t.wd_etad[1]
-        w2 = -sr * acc[1] + cr * cp * acc[2] + t.wd_etad[2]
-        jx, jy, jz = self.j
-        return jx * w0 + t.gyro[0], jy * w1 + t.gyro[1], jz * w2 + t.gyro[2]
+        return rotational_effort(self.params, t, (float(acc[0]), float(acc[1]), float(acc[2])))
 
     # --- analysis forms (numpy) ------------------------------------------------------------------------------
 
@@ -163,9 +221,4 @@ class UnifiedModel:
     def lumped_disturbance(self, q: Sequence[float], q_dot: Sequence[float], q_ddot: Sequence[float],
                            u: Sequence[float]) -> np.ndarray:
         """d = M q'' + C q' + G - u: everything the nominal model does not explain."""
-        t = self.terms(q, q_dot)
-        tau = self.rotational_effort(t, (q_ddot[3], q_ddot[4], q_ddot[5]))
-        rot = self.wt_mul(t.cr, t.sr, t.cp, t.sp, *tau)
-        m = self.mass_kg
-        return np.array((m * q_ddot[0] - u[0], m * q_ddot[1] - u[1], m * q_ddot[2] - self.weight_n - u[2],
-                         rot[0] - u[3], rot[1] - u[4], rot[2] - u[5]))
+        return np.array(lumped_disturbance(self.params, float6(q), float6(q_dot), float6(q_ddot), float6(u)))
