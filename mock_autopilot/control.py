@@ -1,8 +1,13 @@
 """PX4-like inner loops of the mock autopilot: attitude P, rate PID, mixer, cascaded position controller.
 
-Each class is pure (no clock, no I/O): the caller passes dt. World NED, body FRD, SI units; quaternions
+Each loop is pure (no clock, no I/O): the caller passes dt. World NED, body FRD, SI units; quaternions
 [w, x, y, z] FRD -> NED. Normalized collective thrust t in [0, 1] means t * 4 * Tmax newtons (PX4 convention;
-MPC_THR_HOVER = vehicle.hover_thrust). Scalar math is written on Python floats (the arrays are tiny).
+MPC_THR_HOVER = vehicle.hover_thrust).
+
+The math of each loop is one compiled function (offboard.jit.njit) on float tuples and two float vectors, its
+parameters (`*_P_*` slots) and its state (`*_X_*` slots): `attitude_control`, `rate_control`, `mix`,
+`position_control`. The classes hold those vectors, keep the public API and call the functions;
+`mock_autopilot.plant` calls the functions directly from its compiled step.
 
 References (PX4-Autopilot): mc_att_control/AttitudeControl (Brescianini et al. 2013, reduced attitude first),
 mc_rate_control/RateControl, control_allocator/ControlAllocationSequentialDesaturation (airmode off),
@@ -15,16 +20,20 @@ from typing import Sequence
 
 import numpy as np
 
-from offboard.frames import GRAVITY_M_S2
+from offboard.frames import GRAVITY_M_S2, rotation_to_quat_tuple
+from offboard.jit import njit
 from offboard.settings import InnerLoopSettings, PositionLoopSettings, VehicleSettings
 
+from .dynamics import Vec3f, Vec4f, float3, float4
+
 Quat = tuple[float, float, float, float]
-Vec3f = tuple[float, float, float]
+_ZERO: Vec3f = (0.0, 0.0, 0.0)
 
 
 # --- small quaternion helpers on tuples ---------------------------------------------------------------------------
 
-def _qmul(a: Sequence[float], b: Sequence[float]) -> Quat:
+@njit
+def _qmul(a: Quat, b: Quat) -> Quat:
     aw, ax, ay, az = a
     bw, bx, by, bz = b
     return (aw * bw - ax * bx - ay * by - az * bz,
@@ -33,22 +42,26 @@ def _qmul(a: Sequence[float], b: Sequence[float]) -> Quat:
             aw * bz + ax * by - ay * bx + az * bw)
 
 
-def _qinv(q: Sequence[float]) -> Quat:
+@njit
+def _qinv(q: Quat) -> Quat:
     return (q[0], -q[1], -q[2], -q[3])
 
 
-def _qnormalize(q: Sequence[float]) -> Quat:
+@njit
+def _qnormalize(q: Quat) -> Quat:
     w, x, y, z = q
     n = math.sqrt(w * w + x * x + y * y + z * z)
     return (w / n, x / n, y / n, z / n)
 
 
-def _qzaxis(q: Sequence[float]) -> Vec3f:
+@njit
+def _qzaxis(q: Quat) -> Vec3f:
     """Body z axis expressed in the world frame (third column of R)."""
     w, x, y, z = q
     return (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
 
 
+@njit
 def _quat_between(src: Vec3f, dst: Vec3f) -> Quat:
     """Shortest rotation taking unit vector src onto unit vector dst (PX4 matrix::Quaternion(src, dst))."""
     sx, sy, sz = src
@@ -66,11 +79,59 @@ def _quat_between(src: Vec3f, dst: Vec3f) -> Quat:
     return _qnormalize((dot + 1.0, cx, cy, cz))
 
 
+@njit
 def _clip(v: float, lo: float, hi: float) -> float:
     return lo if v < lo else (hi if v > hi else v)
 
 
 # --- attitude ------------------------------------------------------------------------------------------------------
+
+# AttitudeController.params slots
+ATT_P_GAIN = 0          # 3: error -> rate gains (1/s), yaw gain divided by the yaw weight (as PX4)
+ATT_P_YAW_WEIGHT = 3
+ATT_P_RATE_LIMIT = 4    # 3: rad/s
+ATT_NP = 7
+
+
+@njit
+def attitude_control(p: np.ndarray, q: Quat, q_sp: Quat, yaw_rate_ff_rad_s: float, has_rates_ff: bool,
+                     rates_ff_frd: Vec3f) -> Vec3f:
+    """Body-rate setpoint (rad/s, FRD) from attitude q and setpoint q_sp (both FRD -> NED, q_sp normalized
+    here), parameters p (ATT_P_*). yaw_rate_ff_rad_s: world-z (heading) rate fed forward; rates_ff_frd (if
+    has_rates_ff) added as is; both before the limits."""
+    qd = _qnormalize(q_sp)
+    qd_red = _quat_between(_qzaxis(q), _qzaxis(qd))
+    if abs(qd_red[1]) > 1.0 - 1e-5 or abs(qd_red[2]) > 1.0 - 1e-5:
+        qd_red = qd   # thrust axes opposite: full attitude control gives no yaw input anyway
+    else:
+        qd_red = _qmul(qd_red, q)
+    # qd = qd_red * qd_dyaw: scale the remaining yaw rotation by the yaw weight
+    dyaw = _qmul(_qinv(qd_red), qd)
+    if dyaw[0] < 0.0:
+        dyaw = (-dyaw[0], -dyaw[1], -dyaw[2], -dyaw[3])
+    dw = _clip(dyaw[0], -1.0, 1.0)
+    dz = _clip(dyaw[3], -1.0, 1.0)
+    yaw_weight = p[ATT_P_YAW_WEIGHT]
+    qd = _qmul(qd_red, (math.cos(yaw_weight * math.acos(dw)), 0.0, 0.0, math.sin(yaw_weight * math.asin(dz))))
+    qe = _qmul(_qinv(q), qd)
+    sgn = 2.0 if qe[0] >= 0.0 else -2.0
+    rx = sgn * qe[1] * p[ATT_P_GAIN]
+    ry = sgn * qe[2] * p[ATT_P_GAIN + 1]
+    rz = sgn * qe[3] * p[ATT_P_GAIN + 2]
+    if yaw_rate_ff_rad_s != 0.0:
+        # world z axis in the body frame: third row of R
+        w, x, y, z = q
+        f = yaw_rate_ff_rad_s
+        rx += 2.0 * (x * z - w * y) * f
+        ry += 2.0 * (y * z + w * x) * f
+        rz += (1.0 - 2.0 * (x * x + y * y)) * f
+    if has_rates_ff:
+        rx += rates_ff_frd[0]
+        ry += rates_ff_frd[1]
+        rz += rates_ff_frd[2]
+    lx, ly, lz = p[ATT_P_RATE_LIMIT], p[ATT_P_RATE_LIMIT + 1], p[ATT_P_RATE_LIMIT + 2]
+    return (_clip(rx, -lx, lx), _clip(ry, -ly, ly), _clip(rz, -lz, lz))
+
 
 class AttitudeController:
     """PX4 quaternion attitude control: tilt (reduced attitude) first, yaw weighted by MC_YAW_WEIGHT
@@ -79,53 +140,97 @@ class AttitudeController:
     def __init__(self, settings: InnerLoopSettings) -> None:
         self.settings = settings
         kx, ky, kz = (float(v) for v in settings.attitude_p)
-        self._yaw_w = _clip(float(settings.yaw_weight), 0.0, 1.0)
-        if self._yaw_w > 1e-4:
-            kz /= self._yaw_w   # compensate the yaw-weight rescaling of the error (as PX4)
-        self._k = (kx, ky, kz)
-        self._lim = tuple(math.radians(float(v)) for v in settings.max_rate_deg_s)
+        yaw_weight = _clip(float(settings.yaw_weight), 0.0, 1.0)
+        if yaw_weight > 1e-4:
+            kz /= yaw_weight   # compensate the yaw-weight rescaling of the error (as PX4)
+        p = np.zeros(ATT_NP)
+        p[ATT_P_GAIN:ATT_P_GAIN + 3] = (kx, ky, kz)
+        p[ATT_P_YAW_WEIGHT] = yaw_weight
+        p[ATT_P_RATE_LIMIT:ATT_P_RATE_LIMIT + 3] = [math.radians(float(v)) for v in settings.max_rate_deg_s]
+        self.params = p
 
     def update(self, q: Sequence[float], q_sp: Sequence[float], yaw_rate_ff_rad_s: float = 0.0,
                body_rates_ff_frd: Sequence[float] | None = None) -> Vec3f:
         """Rate setpoint (rad/s, FRD) from attitude q and setpoint q_sp (both FRD -> NED). yaw_rate_ff_rad_s is
         a world-z (heading) rate fed forward; body_rates_ff_frd is added as is (both before the limits)."""
-        q = (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
-        qd = _qnormalize((float(q_sp[0]), float(q_sp[1]), float(q_sp[2]), float(q_sp[3])))
-        e_z = _qzaxis(q)
-        e_z_d = _qzaxis(qd)
-        qd_red = _quat_between(e_z, e_z_d)
-        if abs(qd_red[1]) > 1.0 - 1e-5 or abs(qd_red[2]) > 1.0 - 1e-5:
-            qd_red = qd   # thrust axes opposite: full attitude control gives no yaw input anyway
-        else:
-            qd_red = _qmul(qd_red, q)
-        # qd = qd_red * qd_dyaw: scale the remaining yaw rotation by the yaw weight
-        dyaw = _qmul(_qinv(qd_red), qd)
-        if dyaw[0] < 0.0:
-            dyaw = (-dyaw[0], -dyaw[1], -dyaw[2], -dyaw[3])
-        dw = _clip(dyaw[0], -1.0, 1.0)
-        dz = _clip(dyaw[3], -1.0, 1.0)
-        yw = self._yaw_w
-        qd = _qmul(qd_red, (math.cos(yw * math.acos(dw)), 0.0, 0.0, math.sin(yw * math.asin(dz))))
-        qe = _qmul(_qinv(q), qd)
-        sgn = 2.0 if qe[0] >= 0.0 else -2.0
-        kx, ky, kz = self._k
-        rx, ry, rz = sgn * qe[1] * kx, sgn * qe[2] * ky, sgn * qe[3] * kz
-        if yaw_rate_ff_rad_s:
-            # world z axis in the body frame: third row of R
-            w, x, y, z = q
-            f = float(yaw_rate_ff_rad_s)
-            rx += 2.0 * (x * z - w * y) * f
-            ry += 2.0 * (y * z + w * x) * f
-            rz += (1.0 - 2.0 * (x * x + y * y)) * f
-        if body_rates_ff_frd is not None:
-            rx += float(body_rates_ff_frd[0])
-            ry += float(body_rates_ff_frd[1])
-            rz += float(body_rates_ff_frd[2])
-        lx, ly, lz = self._lim
-        return (_clip(rx, -lx, lx), _clip(ry, -ly, ly), _clip(rz, -lz, lz))
+        has_ff = body_rates_ff_frd is not None
+        return attitude_control(self.params, float4(q), float4(q_sp), float(yaw_rate_ff_rad_s), has_ff,
+                                float3(body_rates_ff_frd) if has_ff else _ZERO)
 
 
 # --- rates ---------------------------------------------------------------------------------------------------------
+
+# RateController.params slots
+RATE_P_KP = 0           # 3: 1/s
+RATE_P_KI = 3           # 3: 1/s^2
+RATE_P_KD = 6           # 3
+RATE_P_INT_LIMIT = 9    # 3: rad/s^2
+RATE_P_INERTIA = 12     # 3: kg m^2
+RATE_P_LP_HZ = 15       # D-term low-pass cutoff
+RATE_P_I_SCALE = 16     # integrator attenuation: 1 / (error at which it stops), s/rad
+RATE_NP = 17
+# RateController.x slots
+RATE_X_INT = 0          # 3: integrator, rad/s^2
+RATE_X_PREV_RATES = 3   # 3: last measured rates, rad/s
+RATE_X_HAS_PREV = 6     # 1.0 once RATE_X_PREV_RATES holds a measurement
+RATE_X_RATE_DOT = 7     # 3: low-passed rate derivative, rad/s^2
+RATE_X_LP_DT = 10       # dt the low-pass factor is for (-1: none yet)
+RATE_X_LP_A = 11
+RATE_X_SAT_POS = 12     # 3: 1.0 where the mixer could give no more torque
+RATE_X_SAT_NEG = 15     # 3: 1.0 where the mixer could give no less torque
+RATE_NX = 18
+
+
+@njit
+def rate_reset(x: np.ndarray) -> None:
+    """Zero the integrator and the derivative memory of a RATE_X_* state."""
+    for i in range(3):
+        x[RATE_X_INT + i] = 0.0
+        x[RATE_X_RATE_DOT + i] = 0.0
+    x[RATE_X_HAS_PREV] = 0.0
+
+
+@njit
+def rate_control(p: np.ndarray, x: np.ndarray, rates_frd_rad_s: Vec3f, rates_sp_frd_rad_s: Vec3f, dt_s: float,
+                 update_integral: bool) -> Vec3f:
+    """Torque setpoint (N m, FRD) for measured and desired body rates (rad/s); parameters p (RATE_P_*),
+    state x (RATE_X_*) updated."""
+    wx, wy, wz = rates_frd_rad_s
+    if x[RATE_X_HAS_PREV] != 0.0 and dt_s > 0.0:
+        if dt_s != x[RATE_X_LP_DT]:
+            x[RATE_X_LP_DT] = dt_s
+            x[RATE_X_LP_A] = 1.0 - math.exp(-2.0 * math.pi * p[RATE_P_LP_HZ] * dt_s)
+        a = x[RATE_X_LP_A]
+        d = RATE_X_RATE_DOT
+        prev = RATE_X_PREV_RATES
+        x[d] += a * ((wx - x[prev]) / dt_s - x[d])
+        x[d + 1] += a * ((wy - x[prev + 1]) / dt_s - x[d + 1])
+        x[d + 2] += a * ((wz - x[prev + 2]) / dt_s - x[d + 2])
+    x[RATE_X_PREV_RATES], x[RATE_X_PREV_RATES + 1], x[RATE_X_PREV_RATES + 2] = wx, wy, wz
+    x[RATE_X_HAS_PREV] = 1.0
+    ex = rates_sp_frd_rad_s[0] - wx
+    ey = rates_sp_frd_rad_s[1] - wy
+    ez = rates_sp_frd_rad_s[2] - wz
+    ox = p[RATE_P_KP] * ex + x[RATE_X_INT] - p[RATE_P_KD] * x[RATE_X_RATE_DOT]
+    oy = p[RATE_P_KP + 1] * ey + x[RATE_X_INT + 1] - p[RATE_P_KD + 1] * x[RATE_X_RATE_DOT + 1]
+    oz = p[RATE_P_KP + 2] * ez + x[RATE_X_INT + 2] - p[RATE_P_KD + 2] * x[RATE_X_RATE_DOT + 2]
+    if update_integral and dt_s > 0.0:
+        err = (ex, ey, ez)
+        for i in range(3):
+            e = err[i]
+            if (x[RATE_X_SAT_POS + i] != 0.0 and e > 0.0) or (x[RATE_X_SAT_NEG + i] != 0.0 and e < 0.0):
+                continue   # frozen in the direction of mixer saturation
+            f = e * p[RATE_P_I_SCALE]
+            f = 1.0 - f * f
+            if f > 0.0:
+                v = x[RATE_X_INT + i] + f * p[RATE_P_KI + i] * e * dt_s
+                lim = p[RATE_P_INT_LIMIT + i]
+                x[RATE_X_INT + i] = -lim if v < -lim else (lim if v > lim else v)
+    jx, jy, jz = p[RATE_P_INERTIA], p[RATE_P_INERTIA + 1], p[RATE_P_INERTIA + 2]
+    return (jx * ox + (jz - jy) * wy * wz,
+            jy * oy + (jx - jz) * wz * wx,
+            jz * oz + (jy - jx) * wx * wy)
+
 
 class RateController:
     """PX4-like body-rate PID -> angular acceleration, then torque = J alpha + w x J w (N m, FRD).
@@ -136,71 +241,38 @@ class RateController:
     def __init__(self, settings: InnerLoopSettings, inertia_kg_m2: Sequence[float],
                  d_term_lp_hz: float = 30.0) -> None:
         self.settings = settings
-        self._p = tuple(float(v) for v in settings.rate_p)
-        self._i = tuple(float(v) for v in settings.rate_i)
-        self._d = tuple(float(v) for v in settings.rate_d)
-        self._ilim = tuple(float(v) for v in settings.rate_integrator_limit)
-        self._j = tuple(float(v) for v in inertia_kg_m2)
-        self._lp_hz = float(d_term_lp_hz)
-        self._lp_dt = -1.0
-        self._lp_a = 1.0
-        self._i_factor_scale = 1.0 / math.radians(400.0)
-        self._sat_pos = (False, False, False)
-        self._sat_neg = (False, False, False)
+        p = np.zeros(RATE_NP)
+        p[RATE_P_KP:RATE_P_KP + 3] = float3(settings.rate_p)
+        p[RATE_P_KI:RATE_P_KI + 3] = float3(settings.rate_i)
+        p[RATE_P_KD:RATE_P_KD + 3] = float3(settings.rate_d)
+        p[RATE_P_INT_LIMIT:RATE_P_INT_LIMIT + 3] = float3(settings.rate_integrator_limit)
+        p[RATE_P_INERTIA:RATE_P_INERTIA + 3] = float3(inertia_kg_m2)
+        p[RATE_P_LP_HZ] = d_term_lp_hz
+        p[RATE_P_I_SCALE] = 1.0 / math.radians(400.0)
+        self.params = p
+        self.x = np.zeros(RATE_NX)
+        self.x[RATE_X_LP_DT] = -1.0
+        self.x[RATE_X_LP_A] = 1.0
         self.reset()
 
     def reset(self) -> None:
         """Zero the integrator and the derivative memory."""
-        self._int = [0.0, 0.0, 0.0]
-        self._prev_rates: Vec3f | None = None
-        self._rate_dot = [0.0, 0.0, 0.0]
+        rate_reset(self.x)
 
     @property
     def integrator(self) -> np.ndarray:
-        return np.array(self._int)
+        return self.x[RATE_X_INT:RATE_X_INT + 3].copy()
 
     def set_saturation(self, positive: Sequence[bool], negative: Sequence[bool]) -> None:
         """Axes on which the mixer could not give more (positive) or less (negative) torque."""
-        self._sat_pos = tuple(bool(v) for v in positive)
-        self._sat_neg = tuple(bool(v) for v in negative)
+        self.x[RATE_X_SAT_POS:RATE_X_SAT_POS + 3] = [1.0 if v else 0.0 for v in positive]
+        self.x[RATE_X_SAT_NEG:RATE_X_SAT_NEG + 3] = [1.0 if v else 0.0 for v in negative]
 
     def update(self, rates_frd_rad_s: Sequence[float], rates_sp_frd_rad_s: Sequence[float], dt_s: float,
                update_integral: bool = True) -> Vec3f:
         """Torque setpoint (N m, FRD) for the measured and desired body rates (rad/s)."""
-        wx, wy, wz = float(rates_frd_rad_s[0]), float(rates_frd_rad_s[1]), float(rates_frd_rad_s[2])
-        rd = self._rate_dot
-        prev = self._prev_rates
-        if prev is not None and dt_s > 0.0:
-            if dt_s != self._lp_dt:
-                self._lp_dt = dt_s
-                self._lp_a = 1.0 - math.exp(-2.0 * math.pi * self._lp_hz * dt_s)
-            a = self._lp_a
-            rd[0] += a * ((wx - prev[0]) / dt_s - rd[0])
-            rd[1] += a * ((wy - prev[1]) / dt_s - rd[1])
-            rd[2] += a * ((wz - prev[2]) / dt_s - rd[2])
-        self._prev_rates = (wx, wy, wz)
-        ex = float(rates_sp_frd_rad_s[0]) - wx
-        ey = float(rates_sp_frd_rad_s[1]) - wy
-        ez = float(rates_sp_frd_rad_s[2]) - wz
-        kp, kd, it = self._p, self._d, self._int
-        ox = kp[0] * ex + it[0] - kd[0] * rd[0]
-        oy = kp[1] * ey + it[1] - kd[1] * rd[1]
-        oz = kp[2] * ez + it[2] - kd[2] * rd[2]
-        if update_integral and dt_s > 0.0:
-            ki, lim, sp, sn = self._i, self._ilim, self._sat_pos, self._sat_neg
-            sc = self._i_factor_scale
-            for i, e in ((0, ex), (1, ey), (2, ez)):
-                if (sp[i] and e > 0.0) or (sn[i] and e < 0.0):
-                    continue
-                f = e * sc
-                f = 1.0 - f * f
-                if f > 0.0:
-                    v = it[i] + f * ki[i] * e * dt_s
-                    it[i] = -lim[i] if v < -lim[i] else (lim[i] if v > lim[i] else v)
-        jx, jy, jz = self._j
-        return (jx * ox + (jz - jy) * wy * wz,
-                jy * oy + (jx - jz) * wz * wx,
-                jz * oz + (jy - jx) * wx * wy)
+        return rate_control(self.params, self.x, float3(rates_frd_rad_s), float3(rates_sp_frd_rad_s),
+                            float(dt_s), bool(update_integral))
 
 
 # --- mixer ---------------------------------------------------------------------------------------------------------
@@ -213,11 +285,26 @@ _YAW = (0.5, 0.5, -0.5, -0.5)
 _THRUST = (1.0, 1.0, 1.0, 1.0)
 _MIN_YAW_MARGIN = 0.15   # PX4: allow some yaw response at full thrust
 
+# Mixer.params slots
+MIX_P_TMAX_N = 0        # max thrust per rotor
+MIX_P_TORQUE_SCALE = 1  # 3: N m per unit normalized torque (vehicle.max_torque_frd_n_m)
+MIX_P_ROTOR_X_M = 4
+MIX_P_ROTOR_Y_M = 5
+MIX_P_YAW_MOMENT_M = 6
+MIX_NP = 7
+# Mixer.x slots (outputs of the last mix)
+MIX_X_SAT_POS = 0       # 3: 1.0 where the allocated torque fell short of the demand
+MIX_X_SAT_NEG = 3       # 3: 1.0 where it exceeded the demand
+MIX_NX = 6
 
-def _desaturation_gain(u: list[float], d: Sequence[float], lo: float, hi: float) -> float:
+
+@njit
+def _desaturation_gain(u: Vec4f, d: Vec4f, hi: float) -> float:
     k_min = 0.0
     k_max = 0.0
-    for ui, di in zip(u, d):
+    for i in range(4):
+        ui = u[i]
+        di = d[i]
         if abs(di) < 0.2:
             continue
         if ui < 0.0:
@@ -231,19 +318,80 @@ def _desaturation_gain(u: list[float], d: Sequence[float], lo: float, hi: float)
     return k_min + k_max
 
 
-def _desaturate(u: list[float], d: Sequence[float], hi: float = 1.0, reduce_only: bool = False) -> None:
-    """Shift u along d to bring it into [0, hi] as far as possible (PX4 desaturateActuators); reduce_only
+@njit
+def _shift(u: Vec4f, g: float, d: Vec4f) -> Vec4f:
+    return (u[0] + g * d[0], u[1] + g * d[1], u[2] + g * d[2], u[3] + g * d[3])
+
+
+@njit
+def _desaturate(u: Vec4f, d: Vec4f, hi: float, reduce_only: bool) -> Vec4f:
+    """u shifted along d to bring it into [0, hi] as far as possible (PX4 desaturateActuators); reduce_only
     forbids moving along +d (used for thrust: never raise thrust to unsaturate)."""
-    g = _desaturation_gain(u, d, 0.0, hi)
+    g = _desaturation_gain(u, d, hi)
     if reduce_only and g > 0.0:
-        return
-    for i in range(4):
-        u[i] += g * d[i]
-    g = 0.5 * _desaturation_gain(u, d, 0.0, hi)   # the gain is not monotonic: a second, half step
+        return u
+    u = _shift(u, g, d)
+    g = 0.5 * _desaturation_gain(u, d, hi)   # the gain is not monotonic: a second, half step
     if reduce_only and g > 0.0:
-        return
-    for i in range(4):
-        u[i] += g * d[i]
+        return u
+    return _shift(u, g, d)
+
+
+@njit
+def allocated(p: np.ndarray, motor_cmd: Vec4f) -> tuple[float, Vec3f]:
+    """Steady-state thrust (N) and torque (N m, FRD) that motor commands produce (parameters MIX_P_*)."""
+    tm = p[MIX_P_TMAX_N]
+    t1, t2, t3, t4 = motor_cmd[0] * tm, motor_cmd[1] * tm, motor_cmd[2] * tm, motor_cmd[3] * tm
+    return (t1 + t2 + t3 + t4,
+            (p[MIX_P_ROTOR_Y_M] * (-t1 + t2 + t3 - t4), p[MIX_P_ROTOR_X_M] * (t1 - t2 + t3 - t4),
+             p[MIX_P_YAW_MOMENT_M] * (t1 + t2 - t3 - t4)))
+
+
+@njit
+def mix(p: np.ndarray, x: np.ndarray, thrust_n: float, torque_frd_n_m: Vec3f) -> tuple[Vec4f, float, Vec3f]:
+    """(motor commands (4) in [0, 1], allocated thrust N, allocated torque N m FRD) for a collective thrust (N)
+    and body torque (N m, FRD); parameters p (MIX_P_*), saturation flags written to x (MIX_X_*)."""
+    sx, sy, sz = p[MIX_P_TORQUE_SCALE], p[MIX_P_TORQUE_SCALE + 1], p[MIX_P_TORQUE_SCALE + 2]
+    tmax = p[MIX_P_TMAX_N]
+    t = thrust_n / (4.0 * tmax)
+    tx, ty, tz = torque_frd_n_m
+    r = tx / sx
+    pt = ty / sy
+    y = tz / sz if sz > 0.0 else 0.0
+    hr, hp, hy = 0.5 * r, 0.5 * pt, 0.5 * y
+    u1 = t - hr + hp + hy
+    u2 = t + hr - hp + hy
+    u3 = t + hr + hp - hy
+    u4 = t - hr - hp - hy
+    if (0.0 <= u1 <= 1.0 and 0.0 <= u2 <= 1.0 and 0.0 <= u3 <= 1.0 and 0.0 <= u4 <= 1.0
+            and (sz > 0.0 or tz == 0.0)):
+        # unsaturated: the allocation is exact
+        for i in range(6):
+            x[MIX_X_SAT_POS + i] = 0.0
+        return (u1, u2, u3, u4), 4.0 * tmax * t, (tx, ty, tz)
+    u = (t + r * _ROLL[0] + pt * _PITCH[0], t + r * _ROLL[1] + pt * _PITCH[1],
+         t + r * _ROLL[2] + pt * _PITCH[2], t + r * _ROLL[3] + pt * _PITCH[3])
+    u = _desaturate(u, _THRUST, 1.0, True)
+    u = _desaturate(u, _ROLL, 1.0, False)
+    u = _desaturate(u, _PITCH, 1.0, False)
+    # yaw on top, with a small margin above full thrust, then thrust reduction only
+    u = _shift(u, y, _YAW)
+    u = _desaturate(u, _YAW, 1.0 + _MIN_YAW_MARGIN, False)
+    u = _desaturate(u, _THRUST, 1.0, True)
+    cmd = (_clip_motor(u[0]), _clip_motor(u[1]), _clip_motor(u[2]), _clip_motor(u[3]))
+    thrust, tau = allocated(p, cmd)
+    eps = 1e-6
+    req = (tx, ty, tz)
+    for i in range(3):
+        scale = p[MIX_P_TORQUE_SCALE + i]
+        x[MIX_X_SAT_POS + i] = 1.0 if req[i] - tau[i] > eps * scale else 0.0
+        x[MIX_X_SAT_NEG + i] = 1.0 if req[i] - tau[i] < -eps * scale else 0.0
+    return cmd, thrust, tau
+
+
+@njit
+def _clip_motor(u: float) -> float:
+    return 0.0 if not u > 0.0 else (1.0 if u > 1.0 else u)
 
 
 class Mixer:
@@ -252,63 +400,39 @@ class Mixer:
 
     def __init__(self, vehicle: VehicleSettings) -> None:
         self.vehicle = vehicle
-        self._tmax = float(vehicle.max_thrust_per_rotor_n)
-        self._tau_scale = tuple(float(v) for v in vehicle.max_torque_frd_n_m)
-        self._rx = float(vehicle.rotor_x_m)
-        self._ry = float(vehicle.rotor_y_m)
-        self._km = float(vehicle.yaw_moment_per_thrust_m)
-        self.saturation_positive = (False, False, False)
-        self.saturation_negative = (False, False, False)
+        p = np.zeros(MIX_NP)
+        p[MIX_P_TMAX_N] = vehicle.max_thrust_per_rotor_n
+        p[MIX_P_TORQUE_SCALE:MIX_P_TORQUE_SCALE + 3] = float3(vehicle.max_torque_frd_n_m)
+        p[MIX_P_ROTOR_X_M] = vehicle.rotor_x_m
+        p[MIX_P_ROTOR_Y_M] = vehicle.rotor_y_m
+        p[MIX_P_YAW_MOMENT_M] = vehicle.yaw_moment_per_thrust_m
+        self.params = p
+        self.x = np.zeros(MIX_NX)
+
+    @property
+    def saturation_positive(self) -> tuple[bool, bool, bool]:
+        """Axes on which the last mix could not give the torque asked (it fell short)."""
+        return tuple(v != 0.0 for v in self.x[MIX_X_SAT_POS:MIX_X_SAT_POS + 3].tolist())
+
+    @property
+    def saturation_negative(self) -> tuple[bool, bool, bool]:
+        """Axes on which the last mix gave more torque than asked."""
+        return tuple(v != 0.0 for v in self.x[MIX_X_SAT_NEG:MIX_X_SAT_NEG + 3].tolist())
 
     def mix(self, thrust_n: float, torque_frd_n_m: Sequence[float]) -> tuple[tuple, float, Vec3f]:
         """Returns (motor commands (4) in [0, 1], allocated thrust N, allocated torque N m FRD)."""
-        sx, sy, sz = self._tau_scale
-        t = float(thrust_n) / (4.0 * self._tmax)
-        tx, ty, tz = float(torque_frd_n_m[0]), float(torque_frd_n_m[1]), float(torque_frd_n_m[2])
-        r = tx / sx
-        p = ty / sy
-        y = tz / sz if sz > 0.0 else 0.0
-        hr, hp, hy = 0.5 * r, 0.5 * p, 0.5 * y
-        u1 = t - hr + hp + hy
-        u2 = t + hr - hp + hy
-        u3 = t + hr + hp - hy
-        u4 = t - hr - hp - hy
-        if (0.0 <= u1 <= 1.0 and 0.0 <= u2 <= 1.0 and 0.0 <= u3 <= 1.0 and 0.0 <= u4 <= 1.0
-                and (sz > 0.0 or tz == 0.0)):
-            # unsaturated: the allocation is exact
-            self.saturation_positive = self.saturation_negative = (False, False, False)
-            return (u1, u2, u3, u4), 4.0 * self._tmax * t, (tx, ty, tz)
-        u = [t + r * _ROLL[i] + p * _PITCH[i] for i in range(4)]
-        _desaturate(u, _THRUST, reduce_only=True)
-        _desaturate(u, _ROLL)
-        _desaturate(u, _PITCH)
-        # yaw on top, with a small margin above full thrust, then thrust reduction only
-        for i in range(4):
-            u[i] += y * _YAW[i]
-        _desaturate(u, _YAW, hi=1.0 + _MIN_YAW_MARGIN)
-        _desaturate(u, _THRUST, reduce_only=True)
-        cmd = tuple(0.0 if not ui > 0.0 else (1.0 if ui > 1.0 else ui) for ui in u)
-        thrust, tau = self.allocated(cmd)
-        eps = 1e-6
-        req = (tx, ty, tz)
-        scale = self._tau_scale
-        self.saturation_positive = tuple(req[i] - tau[i] > eps * scale[i] for i in range(3))
-        self.saturation_negative = tuple(req[i] - tau[i] < -eps * scale[i] for i in range(3))
-        return cmd, thrust, tau
+        return mix(self.params, self.x, float(thrust_n), float3(torque_frd_n_m))
 
     def allocated(self, motor_cmd: Sequence[float]) -> tuple[float, Vec3f]:
         """Steady-state thrust (N) and torque (N m, FRD) that motor commands produce."""
-        tm = self._tmax
-        t1, t2, t3, t4 = (float(c) * tm for c in motor_cmd)
-        return (t1 + t2 + t3 + t4,
-                (self._ry * (-t1 + t2 + t3 - t4), self._rx * (t1 - t2 + t3 - t4), self._km * (t1 + t2 - t3 - t4)))
+        return allocated(self.params, float4(motor_cmd))
 
 
 # --- position ------------------------------------------------------------------------------------------------------
 
-def thrust_to_attitude(thr_sp_ned: Sequence[float], yaw_rad: float) -> tuple[Quat, float]:
-    """PX4 ControlMath::thrustToAttitude: normalized thrust vector (NED) + yaw -> (quaternion, thrust)."""
-    tx, ty, tz = (float(v) for v in thr_sp_ned)
+@njit
+def _thrust_to_attitude(thr_sp_ned: Vec3f, yaw_rad: float) -> tuple[Quat, float]:
+    tx, ty, tz = thr_sp_ned
     n = math.sqrt(tx * tx + ty * ty + tz * tz)
     if n > 1e-6:
         bz = (-tx / n, -ty / n, -tz / n)
@@ -321,32 +445,20 @@ def thrust_to_attitude(thr_sp_ned: Sequence[float], yaw_rad: float) -> tuple[Qua
         bx = (-bx[0], -bx[1], -bx[2])   # upside down: keep the nose to yaw
     if abs(bz[2]) < 1e-6:
         bx = (0.0, 0.0, 1.0)   # thrust in the horizontal plane: body x points down (PX4 corner case)
-    nx = math.sqrt(bx[0] ** 2 + bx[1] ** 2 + bx[2] ** 2)
+    nx = math.sqrt(bx[0] * bx[0] + bx[1] * bx[1] + bx[2] * bx[2])
     bx = (bx[0] / nx, bx[1] / nx, bx[2] / nx)
     by = (bz[1] * bx[2] - bz[2] * bx[1], bz[2] * bx[0] - bz[0] * bx[2], bz[0] * bx[1] - bz[1] * bx[0])
-    # R columns: bx, by, bz -> quaternion (Shepperd)
-    m00, m01, m02 = bx[0], by[0], bz[0]
-    m10, m11, m12 = bx[1], by[1], bz[1]
-    m20, m21, m22 = bx[2], by[2], bz[2]
-    tr = m00 + m11 + m22
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
-    elif m00 > m11 and m00 > m22:
-        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
-        q = ((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s)
-    elif m11 > m22:
-        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
-        q = ((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s)
-    else:
-        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
-        q = ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
-    q = _qnormalize(q)
-    if q[0] < 0.0:
-        q = (-q[0], -q[1], -q[2], -q[3])
+    # R columns: bx, by, bz -> unit quaternion with w >= 0
+    q = rotation_to_quat_tuple(bx[0], by[0], bz[0], bx[1], by[1], bz[1], bx[2], by[2], bz[2])
     return q, n
 
 
+def thrust_to_attitude(thr_sp_ned: Sequence[float], yaw_rad: float) -> tuple[Quat, float]:
+    """PX4 ControlMath::thrustToAttitude: normalized thrust vector (NED) + yaw -> (quaternion, thrust)."""
+    return _thrust_to_attitude(float3(thr_sp_ned), float(yaw_rad))
+
+
+@njit
 def _limit_tilt(body: Vec3f, max_angle_rad: float) -> Vec3f:
     """PX4 ControlMath::limitTilt: tilt of the unit body z axis (NED) from (0, 0, 1) at most max_angle."""
     dot = _clip(body[2], -1.0, 1.0)
@@ -363,6 +475,149 @@ def _limit_tilt(body: Vec3f, max_angle_rad: float) -> Vec3f:
 _NAN = float("nan")
 
 
+@njit
+def _norm2(a: float, b: float) -> float:
+    """sqrt(a^2 + b^2) written out: the same bits compiled and interpreted (math.hypot is CPython's own
+    algorithm in one, the C library's in the other)."""
+    return math.sqrt(a * a + b * b)
+
+# PositionController.params slots
+POSC_P_KP = 0               # 3: position gain, 1/s
+POSC_P_KV = 3               # 3: velocity P, 1/s
+POSC_P_KI = 6               # 3: velocity I, 1/s^2
+POSC_P_KD = 9               # 3: velocity D
+POSC_P_TILT_MAX_RAD = 12
+POSC_P_HOVER_THRUST = 13
+POSC_P_MAX_SPEED_XY = 14    # m/s
+POSC_P_MAX_SPEED_UP = 15    # m/s
+POSC_P_MAX_SPEED_DOWN = 16  # m/s
+POSC_P_THRUST_MIN = 17
+POSC_P_THRUST_MAX = 18
+POSC_P_THRUST_XY_MARGIN = 19
+POSC_P_VEL_DOT_LP_HZ = 20
+POSC_NP = 21
+# PositionController.x slots
+POSC_X_VEL_INT = 0          # 3: velocity integrator, m/s^2
+POSC_X_PREV_VEL = 3         # 3: last velocity, m/s
+POSC_X_HAS_PREV = 6         # 1.0 once POSC_X_PREV_VEL holds a measurement
+POSC_X_VEL_DOT = 7          # 3: low-passed velocity derivative, m/s^2
+POSC_X_THRUST_SP = 10       # 3: last normalized thrust vector, NED
+POSC_NX = 13
+
+
+@njit
+def position_reset(p: np.ndarray, x: np.ndarray) -> None:
+    """Zero the velocity integrator and the derivative memory; thrust setpoint to hover."""
+    for i in range(3):
+        x[POSC_X_VEL_INT + i] = 0.0
+        x[POSC_X_VEL_DOT + i] = 0.0
+    x[POSC_X_HAS_PREV] = 0.0
+    x[POSC_X_THRUST_SP], x[POSC_X_THRUST_SP + 1], x[POSC_X_THRUST_SP + 2] = 0.0, 0.0, -p[POSC_P_HOVER_THRUST]
+
+
+@njit
+def position_control(p: np.ndarray, x: np.ndarray, dt_s: float, position_ned_m: Vec3f, velocity_ned_m_s: Vec3f,
+                     yaw_sp_rad: float, position_sp_ned_m: Vec3f, velocity_sp_ned_m_s: Vec3f,
+                     acceleration_sp_ned_m_s2: Vec3f) -> tuple[Quat, float]:
+    """One control step: (attitude setpoint quaternion [w, x, y, z], normalized thrust 0..1). Setpoints NED,
+    NaN per axis = not controlled; parameters p (POSC_P_*), state x (POSC_X_*) updated."""
+    pos = position_ned_m
+    vel = velocity_ned_m_s
+    psp = position_sp_ned_m
+    asp = acceleration_sp_ned_m_s2
+    # velocity derivative (low-passed finite difference, as PX4's vel_dot with MPC_VELD_LP)
+    if x[POSC_X_HAS_PREV] != 0.0 and dt_s > 0.0:
+        a = 1.0 - math.exp(-2.0 * math.pi * p[POSC_P_VEL_DOT_LP_HZ] * dt_s)
+        for i in range(3):
+            d = POSC_X_VEL_DOT + i
+            x[d] += a * ((vel[i] - x[POSC_X_PREV_VEL + i]) / dt_s - x[d])
+    x[POSC_X_PREV_VEL], x[POSC_X_PREV_VEL + 1], x[POSC_X_PREV_VEL + 2] = vel
+    x[POSC_X_HAS_PREV] = 1.0
+
+    # position P (+ velocity feed-forward), NaN = not controlled
+    vsp = [velocity_sp_ned_m_s[0], velocity_sp_ned_m_s[1], velocity_sp_ned_m_s[2]]
+    for i in range(3):
+        pv = (psp[i] - pos[i]) * p[POSC_P_KP + i]
+        if pv == pv:   # not NaN
+            vsp[i] = pv if vsp[i] != vsp[i] else vsp[i] + pv
+    # velocity limits
+    max_xy = p[POSC_P_MAX_SPEED_XY]
+    if vsp[0] == vsp[0] and vsp[1] == vsp[1]:
+        h = _norm2(vsp[0], vsp[1])
+        if h > max_xy:
+            vsp[0] *= max_xy / h
+            vsp[1] *= max_xy / h
+    else:
+        for i in range(2):
+            if vsp[i] == vsp[i]:
+                vsp[i] = _clip(vsp[i], -max_xy, max_xy)
+    if vsp[2] == vsp[2]:
+        vsp[2] = _clip(vsp[2], -p[POSC_P_MAX_SPEED_UP], p[POSC_P_MAX_SPEED_DOWN])
+
+    # velocity PID (+ acceleration feed-forward)
+    verr = [vsp[0] - vel[0], vsp[1] - vel[1], vsp[2] - vel[2]]
+    acc = [0.0, 0.0, 0.0]
+    for i in range(3):
+        av = verr[i] * p[POSC_P_KV + i] + x[POSC_X_VEL_INT + i] - x[POSC_X_VEL_DOT + i] * p[POSC_P_KD + i]
+        if av != av:
+            av = asp[i]
+        elif asp[i] == asp[i]:
+            av += asp[i]
+        acc[i] = av if av == av else 0.0
+
+    # acceleration -> thrust vector (hover thrust produces g), tilt limit
+    ht = p[POSC_P_HOVER_THRUST]
+    thrust_min = p[POSC_P_THRUST_MIN]
+    thrust_max = p[POSC_P_THRUST_MAX]
+    bx, by, bz = -acc[0], -acc[1], GRAVITY_M_S2
+    n = math.sqrt(bx * bx + by * by + bz * bz)
+    body_z = _limit_tilt((bx / n, by / n, bz / n), p[POSC_P_TILT_MAX_RAD])   # NED (thrust along -body_z)
+    ct = acc[2] * (ht / GRAVITY_M_S2) - ht
+    ct /= body_z[2]
+    ct = min(ct, -thrust_min)
+    thr = [body_z[0] * ct, body_z[1] * ct, body_z[2] * ct]
+
+    # vertical anti-windup
+    if (thr[2] >= -thrust_min and verr[2] >= 0.0) or (thr[2] <= -thrust_max and verr[2] <= 0.0):
+        verr[2] = 0.0
+    # prioritize vertical thrust, keeping a horizontal margin
+    thr_xy = _norm2(thr[0], thr[1])
+    tmax2 = thrust_max * thrust_max
+    alloc_h = min(thr_xy, p[POSC_P_THRUST_XY_MARGIN])
+    thr[2] = max(thr[2], -math.sqrt(max(tmax2 - alloc_h * alloc_h, 0.0)))
+    txy_max2 = tmax2 - thr[2] * thr[2]
+    txy_max = math.sqrt(txy_max2) if txy_max2 > 0.0 else 0.0
+    if thr_xy > txy_max:
+        thr[0] *= txy_max / thr_xy
+        thr[1] *= txy_max / thr_xy
+    # horizontal tracking anti-windup
+    prod_x = thr[0] * (GRAVITY_M_S2 / ht)
+    prod_y = thr[1] * (GRAVITY_M_S2 / ht)
+    if acc[0] * acc[0] + acc[1] * acc[1] > prod_x * prod_x + prod_y * prod_y:
+        lim_x, lim_y = prod_x, prod_y
+    else:
+        lim_x, lim_y = acc[0], acc[1]
+    kv_x = p[POSC_P_KV]
+    arw = 2.0 / kv_x if kv_x > 0.0 else 0.0
+    verr[0] -= arw * (acc[0] - lim_x)
+    verr[1] -= arw * (acc[1] - lim_y)
+    if dt_s > 0.0:
+        for i in range(3):
+            e = verr[i]
+            if e == e:
+                x[POSC_X_VEL_INT + i] += e * p[POSC_P_KI + i] * dt_s
+    x[POSC_X_THRUST_SP], x[POSC_X_THRUST_SP + 1], x[POSC_X_THRUST_SP + 2] = thr[0], thr[1], thr[2]
+    q, t = _thrust_to_attitude((thr[0], thr[1], thr[2]), yaw_sp_rad)
+    return q, min(t, thrust_max)
+
+
+def axes_or_nan(v: Sequence[float | None] | None) -> Vec3f:
+    """A setpoint (3 floats or None per axis, or None) as floats with NaN = not controlled."""
+    if v is None:
+        return (_NAN, _NAN, _NAN)
+    return tuple(_NAN if c is None else float(c) for c in v)  # type: ignore[return-value]
+
+
 class PositionController:
     """PX4-like cascaded position controller (mc_pos_control PositionControl): position P -> velocity PID ->
     acceleration -> thrust vector with tilt limit and hover-thrust feed-forward -> (quaternion setpoint
@@ -374,115 +629,50 @@ class PositionController:
         self.vehicle = vehicle
         s = settings or vehicle.position_loop
         self.settings = s
-        self.hover_thrust = float(vehicle.hover_thrust if hover_thrust is None else hover_thrust)
-        self._kp = tuple(float(v) for v in s.position_p)
-        self._kv = tuple(float(v) for v in s.velocity_p)
-        self._ki = tuple(float(v) for v in s.velocity_i)
-        self._kd = tuple(float(v) for v in s.velocity_d)
-        self._tilt = math.radians(float(vehicle.tilt_max_deg))
+        p = np.zeros(POSC_NP)
+        self.params = p
+        self.hover_thrust = vehicle.hover_thrust if hover_thrust is None else hover_thrust
+        p[POSC_P_KP:POSC_P_KP + 3] = float3(s.position_p)
+        p[POSC_P_KV:POSC_P_KV + 3] = float3(s.velocity_p)
+        p[POSC_P_KI:POSC_P_KI + 3] = float3(s.velocity_i)
+        p[POSC_P_KD:POSC_P_KD + 3] = float3(s.velocity_d)
+        p[POSC_P_TILT_MAX_RAD] = math.radians(float(vehicle.tilt_max_deg))
+        p[POSC_P_MAX_SPEED_XY] = s.max_speed_xy_m_s
+        p[POSC_P_MAX_SPEED_UP] = s.max_speed_up_m_s
+        p[POSC_P_MAX_SPEED_DOWN] = s.max_speed_down_m_s
+        p[POSC_P_THRUST_MIN] = s.thrust_min
+        p[POSC_P_THRUST_MAX] = s.thrust_max
+        p[POSC_P_THRUST_XY_MARGIN] = s.thrust_xy_margin
+        p[POSC_P_VEL_DOT_LP_HZ] = s.velocity_derivative_lp_hz
+        self.x = np.zeros(POSC_NX)
         self.reset()
+
+    @property
+    def hover_thrust(self) -> float:
+        """Normalized thrust that holds the weight (MPC_THR_HOVER)."""
+        return float(self.params[POSC_P_HOVER_THRUST])
+
+    @hover_thrust.setter
+    def hover_thrust(self, thrust_norm: float) -> None:
+        self.params[POSC_P_HOVER_THRUST] = float(thrust_norm)
 
     def reset(self) -> None:
         """Zero the velocity integrator and the derivative memory."""
-        self._vel_int = [0.0, 0.0, 0.0]
-        self._prev_vel: Vec3f | None = None
-        self._vel_dot = [0.0, 0.0, 0.0]
-        self._thr_sp = (0.0, 0.0, -self.hover_thrust)
+        position_reset(self.params, self.x)
 
     def reset_integral_z(self) -> None:
-        self._vel_int[2] = 0.0
+        self.x[POSC_X_VEL_INT + 2] = 0.0
 
     @property
     def thrust_setpoint_ned(self) -> np.ndarray:
         """Last normalized thrust vector (NED, thrust t along -body z)."""
-        return np.array(self._thr_sp)
+        return self.x[POSC_X_THRUST_SP:POSC_X_THRUST_SP + 3].copy()
 
     def update(self, dt_s: float, position_ned_m: Sequence[float], velocity_ned_m_s: Sequence[float],
                yaw_sp_rad: float, position_sp_ned_m: Sequence[float] | None = None,
                velocity_sp_ned_m_s: Sequence[float] | None = None,
                acceleration_sp_ned_m_s2: Sequence[float] | None = None) -> tuple[Quat, float]:
         """One control step: returns (attitude setpoint quaternion [w, x, y, z], normalized thrust 0..1)."""
-        s = self.settings
-        pos = [float(v) for v in position_ned_m]
-        vel = [float(v) for v in velocity_ned_m_s]
-        psp = [_NAN] * 3 if position_sp_ned_m is None else [_NAN if v is None else float(v) for v in position_sp_ned_m]
-        vsp = [_NAN] * 3 if velocity_sp_ned_m_s is None else [_NAN if v is None else float(v) for v in velocity_sp_ned_m_s]
-        asp = [_NAN] * 3 if acceleration_sp_ned_m_s2 is None else [_NAN if v is None else float(v)
-                                                                  for v in acceleration_sp_ned_m_s2]
-        # velocity derivative (low-passed finite difference, as PX4's vel_dot with MPC_VELD_LP)
-        if self._prev_vel is not None and dt_s > 0.0:
-            a = 1.0 - math.exp(-2.0 * math.pi * s.velocity_derivative_lp_hz * dt_s)
-            for i in range(3):
-                self._vel_dot[i] += a * ((vel[i] - self._prev_vel[i]) / dt_s - self._vel_dot[i])
-        self._prev_vel = (vel[0], vel[1], vel[2])
-
-        # position P (+ velocity feed-forward), NaN = not controlled
-        for i in range(3):
-            pv = (psp[i] - pos[i]) * self._kp[i]
-            if pv == pv:   # not NaN
-                vsp[i] = pv if vsp[i] != vsp[i] else vsp[i] + pv
-        # velocity limits
-        if vsp[0] == vsp[0] and vsp[1] == vsp[1]:
-            h = math.hypot(vsp[0], vsp[1])
-            if h > s.max_speed_xy_m_s:
-                vsp[0] *= s.max_speed_xy_m_s / h
-                vsp[1] *= s.max_speed_xy_m_s / h
-        else:
-            for i in (0, 1):
-                if vsp[i] == vsp[i]:
-                    vsp[i] = _clip(vsp[i], -s.max_speed_xy_m_s, s.max_speed_xy_m_s)
-        if vsp[2] == vsp[2]:
-            vsp[2] = _clip(vsp[2], -s.max_speed_up_m_s, s.max_speed_down_m_s)
-
-        # velocity PID (+ acceleration feed-forward)
-        verr = [vsp[i] - vel[i] for i in range(3)]
-        acc = [0.0, 0.0, 0.0]
-        for i in range(3):
-            av = verr[i] * self._kv[i] + self._vel_int[i] - self._vel_dot[i] * self._kd[i]
-            if av != av:
-                av = asp[i]
-            elif asp[i] == asp[i]:
-                av += asp[i]
-            acc[i] = av if av == av else 0.0
-
-        # acceleration -> thrust vector (hover thrust produces g), tilt limit
-        ht = self.hover_thrust
-        bx, by, bz = -acc[0], -acc[1], GRAVITY_M_S2
-        n = math.sqrt(bx * bx + by * by + bz * bz)
-        body_z = _limit_tilt((bx / n, by / n, bz / n), self._tilt)   # body z axis, NED (thrust along -body_z)
-        ct = acc[2] * (ht / GRAVITY_M_S2) - ht
-        ct /= body_z[2]
-        ct = min(ct, -s.thrust_min)
-        thr = [body_z[0] * ct, body_z[1] * ct, body_z[2] * ct]
-
-        # vertical anti-windup
-        if (thr[2] >= -s.thrust_min and verr[2] >= 0.0) or (thr[2] <= -s.thrust_max and verr[2] <= 0.0):
-            verr[2] = 0.0
-        # prioritize vertical thrust, keeping a horizontal margin
-        thr_xy = math.hypot(thr[0], thr[1])
-        tmax2 = s.thrust_max * s.thrust_max
-        alloc_h = min(thr_xy, s.thrust_xy_margin)
-        thr[2] = max(thr[2], -math.sqrt(max(tmax2 - alloc_h * alloc_h, 0.0)))
-        txy_max2 = tmax2 - thr[2] * thr[2]
-        txy_max = math.sqrt(txy_max2) if txy_max2 > 0.0 else 0.0
-        if thr_xy > txy_max:
-            thr[0] *= txy_max / thr_xy
-            thr[1] *= txy_max / thr_xy
-        # horizontal tracking anti-windup
-        prod_x = thr[0] * (GRAVITY_M_S2 / ht)
-        prod_y = thr[1] * (GRAVITY_M_S2 / ht)
-        if acc[0] * acc[0] + acc[1] * acc[1] > prod_x * prod_x + prod_y * prod_y:
-            lim_x, lim_y = prod_x, prod_y
-        else:
-            lim_x, lim_y = acc[0], acc[1]
-        arw = 2.0 / self._kv[0] if self._kv[0] > 0.0 else 0.0
-        verr[0] -= arw * (acc[0] - lim_x)
-        verr[1] -= arw * (acc[1] - lim_y)
-        if dt_s > 0.0:
-            for i in range(3):
-                e = verr[i]
-                if e == e:
-                    self._vel_int[i] += e * self._ki[i] * dt_s
-        self._thr_sp = (thr[0], thr[1], thr[2])
-        q, t = thrust_to_attitude(self._thr_sp, float(yaw_sp_rad))
-        return q, min(t, s.thrust_max)
+        return position_control(self.params, self.x, float(dt_s), float3(position_ned_m),
+                                float3(velocity_ned_m_s), float(yaw_sp_rad), axes_or_nan(position_sp_ned_m),
+                                axes_or_nan(velocity_sp_ned_m_s), axes_or_nan(acceleration_sp_ned_m_s2))

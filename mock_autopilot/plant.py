@@ -3,6 +3,12 @@
 One setpoint is active at a time (the last one set): attitude, body rates, normalized torque, position/velocity/
 acceleration, or motors off (disarmed). `step()` advances one physics_dt_s (inner loops run every step).
 Normalized thrust is PX4's collective thrust 0..1 (t * 4 Tmax newtons). World NED, body FRD, SI units.
+
+`step()` is one call of the compiled `plant_step` (offboard.jit.njit), which composes the models' own kernels:
+`disturbance.disturbance_update` (an explicit input: force, torque, wind), `control.position_control`,
+`attitude_control`, `rate_control`, `mix` and `dynamics.rigid_body_step`, on the vectors the model objects hold
+(`dynamics.x`, `rate_controller.x`, ...). The setpoints and the step's outputs live in the plant's own vector
+(`X_*` slots).
 """
 from __future__ import annotations
 
@@ -12,14 +18,107 @@ from typing import Sequence
 import numpy as np
 
 from offboard.frames import euler_to_quat
+from offboard.jit import njit
 from offboard.settings import VehicleSettings
 
-from .control import AttitudeController, Mixer, PositionController, RateController
-from .disturbance import Disturbances
-from .dynamics import QuadrotorDynamics, RigidBodyState
+from .control import (MIX_X_SAT_NEG, MIX_X_SAT_POS, POSC_X_VEL_INT, RATE_X_SAT_NEG, RATE_X_SAT_POS,
+                      AttitudeController, Mixer, PositionController, RateController, attitude_control, axes_or_nan,
+                      mix, position_control, rate_control, rate_reset)
+from .disturbance import Disturbances, disturbance_update
+from .dynamics import (X_ON_GROUND, X_POS_NED_M, X_QUAT, X_RATES_FRD_RAD_S, X_T_S, X_VEL_NED_M_S,
+                       QuadrotorDynamics, RigidBodyState, float3, rigid_body_step)
 
-_ZERO = (0.0, 0.0, 0.0)
-_MOTORS_OFF = (0.0, 0.0, 0.0, 0.0)
+# setpoint modes (plant_step's mode argument)
+MODE_OFF, MODE_ATTITUDE, MODE_RATES, MODE_TORQUE, MODE_POSITION = 0, 1, 2, 3, 4
+
+# plant vector slots: setpoints, then the outputs of the last step
+X_Q_SP = 0                  # 4: attitude setpoint (normalized), FRD -> NED
+X_THRUST_NORM = 4           # collective thrust 0..1 (position mode: the position controller's)
+X_HAS_RATES_FF = 5          # 1.0: X_RATES_FF is fed forward in attitude mode
+X_RATES_FF_FRD = 6          # 3: rad/s
+X_RATES_SP_FRD = 9          # 3: rad/s
+X_TORQUE_SP_FRD = 12        # 3: N m
+X_POS_SP_NED = 15           # 3: m, NaN = not controlled
+X_VEL_SP_NED = 18           # 3: m/s, NaN = not controlled
+X_ACC_SP_NED = 21           # 3: m/s^2, NaN = not controlled
+X_YAW_SP = 24               # rad
+X_MOTOR_CMD = 25            # 4: motor commands 0..1 of the last step
+X_THRUST_N = 29             # thrust the mixer allocated
+X_TORQUE_FRD = 30           # 3: torque the mixer allocated, N m
+X_FORCE_EXT_NED = 33        # 3: disturbance force, N
+X_TORQUE_EXT_FRD = 36       # 3: disturbance torque, N m
+X_WIND_NED = 39             # 3: wind, m/s
+X_STEPS = 42
+N_X = 43
+
+_MODE_CODES = {"off": MODE_OFF, "attitude": MODE_ATTITUDE, "rates": MODE_RATES, "torque": MODE_TORQUE,
+               "position": MODE_POSITION}
+
+
+@njit
+def plant_step(mode: int, dt_s: float, thrust_full_n: float, x: np.ndarray, dyn_p: np.ndarray, dyn_x: np.ndarray,
+               att_p: np.ndarray, rate_p: np.ndarray, rate_x: np.ndarray, mix_p: np.ndarray, mix_x: np.ndarray,
+               pos_p: np.ndarray, pos_x: np.ndarray, dist_p: np.ndarray, dryden_x: np.ndarray,
+               noise: np.ndarray) -> bool:
+    """One physics step of the plant (vector x, X_* slots) in setpoint mode `mode` (MODE_*): disturbances, inner
+    loops, mixer, rigid body; each model's vectors as its kernel takes them. False when done; True when the
+    Dryden noise block ran out before anything moved: refill it and call again."""
+    ran_out, force, torque_ext, wind = disturbance_update(dist_p, dryden_x, noise, dyn_x[X_T_S])
+    if ran_out:
+        return True
+    _put3(x, X_FORCE_EXT_NED, force)
+    _put3(x, X_TORQUE_EXT_FRD, torque_ext)
+    _put3(x, X_WIND_NED, wind)
+    if mode == MODE_OFF:
+        cmd = (0.0, 0.0, 0.0, 0.0)
+        thrust_n = 0.0
+        torque = (0.0, 0.0, 0.0)
+    else:
+        rates = _get3(dyn_x, X_RATES_FRD_RAD_S)
+        if mode == MODE_TORQUE:
+            torque_sp = _get3(x, X_TORQUE_SP_FRD)
+        else:
+            q = (dyn_x[X_QUAT], dyn_x[X_QUAT + 1], dyn_x[X_QUAT + 2], dyn_x[X_QUAT + 3])
+            if mode == MODE_POSITION:
+                q_sp, thrust_norm = position_control(
+                    pos_p, pos_x, dt_s, _get3(dyn_x, X_POS_NED_M), _get3(dyn_x, X_VEL_NED_M_S), x[X_YAW_SP],
+                    _get3(x, X_POS_SP_NED), _get3(x, X_VEL_SP_NED), _get3(x, X_ACC_SP_NED))
+                x[X_THRUST_NORM] = thrust_norm
+                rates_sp = attitude_control(att_p, q, q_sp, 0.0, False, (0.0, 0.0, 0.0))
+            elif mode == MODE_ATTITUDE:
+                q_sp = (x[X_Q_SP], x[X_Q_SP + 1], x[X_Q_SP + 2], x[X_Q_SP + 3])
+                rates_sp = attitude_control(att_p, q, q_sp, 0.0, x[X_HAS_RATES_FF] != 0.0,
+                                            _get3(x, X_RATES_FF_FRD))
+            else:
+                rates_sp = _get3(x, X_RATES_SP_FRD)
+            landed = dyn_x[X_ON_GROUND] != 0.0
+            if landed:
+                rate_reset(rate_x)   # PX4 keeps the integrators at zero while landed
+                if mode == MODE_POSITION:
+                    pos_x[POSC_X_VEL_INT + 2] = 0.0
+            torque_sp = rate_control(rate_p, rate_x, rates, rates_sp, dt_s, not landed)
+        cmd, thrust_n, torque = mix(mix_p, mix_x, x[X_THRUST_NORM] * thrust_full_n, torque_sp)
+        if mode != MODE_TORQUE:
+            for i in range(3):
+                rate_x[RATE_X_SAT_POS + i] = mix_x[MIX_X_SAT_POS + i]
+                rate_x[RATE_X_SAT_NEG + i] = mix_x[MIX_X_SAT_NEG + i]
+    for i in range(4):
+        x[X_MOTOR_CMD + i] = cmd[i]
+    x[X_THRUST_N] = thrust_n
+    _put3(x, X_TORQUE_FRD, torque)
+    rigid_body_step(dyn_p, dyn_x, dt_s, cmd, force, torque_ext, wind)
+    x[X_STEPS] += 1.0
+    return False
+
+
+@njit
+def _get3(v: np.ndarray, i: int) -> tuple[float, float, float]:
+    return (v[i], v[i + 1], v[i + 2])
+
+
+@njit
+def _put3(v: np.ndarray, i: int, value: tuple[float, float, float]) -> None:
+    v[i], v[i + 1], v[i + 2] = value
 
 
 def _yaw_of(q: Sequence[float]) -> float:
@@ -39,22 +138,22 @@ class Plant:
             raise ValueError(f"physics_dt_s: {physics_dt_s!r} must be > 0")
         self.vehicle = vehicle
         self.disturbances = disturbances if disturbances is not None and not disturbances.is_zero else None
-        self.physics_dt_s = float(physics_dt_s)
+        self._dt_s = float(physics_dt_s)
         self.dynamics = QuadrotorDynamics(vehicle, position_ned_m, yaw_rad)
         self.attitude_controller = AttitudeController(vehicle.inner_loop)
         self.rate_controller = RateController(vehicle.inner_loop, vehicle.inertia_kg_m2)
         self.mixer = Mixer(vehicle)
         self.position_controller = PositionController(vehicle)
-        self._thrust_full_n = vehicle.max_total_thrust_n
+        self._thrust_full_n = float(vehicle.max_total_thrust_n)
         self._tau_scale = tuple(float(v) for v in vehicle.max_torque_frd_n_m)
-        self._steps = 0
         self._yaw_held = False
-        self._ext_force: tuple = _ZERO
-        self._ext_torque: tuple = _ZERO
-        self._wind: tuple = _ZERO
-        self.last_motor_cmd: tuple = _MOTORS_OFF
-        self.last_thrust_n = 0.0
-        self._last_torque: tuple = _ZERO
+        self.x = np.zeros(N_X)
+        inputs = self.disturbances if self.disturbances is not None else Disturbances()
+        self._refill_noise = inputs.refill_noise
+        self._kernel_args = (self.x, self.dynamics.params, self.dynamics.x, self.attitude_controller.params,
+                             self.rate_controller.params, self.rate_controller.x, self.mixer.params, self.mixer.x,
+                             self.position_controller.params, self.position_controller.x, inputs.params,
+                             inputs.dryden_x, inputs.noise)
         self.set_motors_off()
 
     # --- setpoints -------------------------------------------------------------------------------------------------
@@ -63,9 +162,14 @@ class Plant:
     def mode(self) -> str:
         return self._mode
 
+    @property
+    def physics_dt_s(self) -> float:
+        """Physics step (s), fixed at construction."""
+        return self._dt_s
+
     def set_motors_off(self) -> None:
         """Disarmed: motors at zero, loops reset."""
-        self._mode = "off"
+        self._set_mode("off")
         self.rate_controller.reset()
         self.position_controller.reset()
 
@@ -73,27 +177,32 @@ class Plant:
                             body_rates_ff_frd: Sequence[float] | None = None) -> None:
         """Attitude (quaternion [w, x, y, z], FRD -> NED), normalized collective thrust, optional body-rate
         feed-forward (rad/s, FRD)."""
-        self._enter("attitude")
         q = [float(v) for v in q_frd_to_ned]
         n = math.sqrt(sum(v * v for v in q))
         if not n > 0.0 or not math.isfinite(n):
             raise ValueError("q_frd_to_ned: zero or non-finite quaternion")
-        self._q_sp = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-        self._thrust_norm = _clip01(thrust_norm)
-        self._rates_ff = None if body_rates_ff_frd is None else tuple(float(v) for v in body_rates_ff_frd)
+        self._enter("attitude")
+        x = self.x
+        x[X_Q_SP:X_Q_SP + 4] = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+        x[X_THRUST_NORM] = _clip01(thrust_norm)
+        if body_rates_ff_frd is None:
+            x[X_HAS_RATES_FF] = 0.0
+        else:
+            x[X_RATES_FF_FRD:X_RATES_FF_FRD + 3] = float3(body_rates_ff_frd)
+            x[X_HAS_RATES_FF] = 1.0
 
     def set_rates_target(self, rates_frd_rad_s: Sequence[float], thrust_norm: float) -> None:
         """Body rates (rad/s, FRD) and normalized collective thrust."""
         self._enter("rates")
-        self._rates_sp = tuple(float(v) for v in rates_frd_rad_s)
-        self._thrust_norm = _clip01(thrust_norm)
+        self.x[X_RATES_SP_FRD:X_RATES_SP_FRD + 3] = float3(rates_frd_rad_s)
+        self.x[X_THRUST_NORM] = _clip01(thrust_norm)
 
     def set_torque_target(self, torque_norm_frd: Sequence[float], thrust_norm: float) -> None:
         """Normalized body torque (each -1..1, times vehicle.max_torque_frd_n_m) and normalized thrust."""
         self._enter("torque")
-        self._torque_sp = tuple(max(-1.0, min(1.0, float(v))) * s
-                                for v, s in zip(torque_norm_frd, self._tau_scale))
-        self._thrust_norm = _clip01(thrust_norm)
+        self.x[X_TORQUE_SP_FRD:X_TORQUE_SP_FRD + 3] = [max(-1.0, min(1.0, float(v))) * s
+                                                       for v, s in zip(torque_norm_frd, self._tau_scale)]
+        self.x[X_THRUST_NORM] = _clip01(thrust_norm)
 
     def set_position_target(self, position_ned_m: Sequence[float | None] | None = None,
                             velocity_ned_m_s: Sequence[float | None] | None = None,
@@ -101,16 +210,17 @@ class Plant:
                             yaw_rad: float | None = None) -> None:
         """Position (m), velocity (m/s), acceleration (m/s^2) setpoints NED, None (whole or per axis) = not
         controlled; yaw None holds the heading of the first such call (repeated calls keep holding it)."""
+        x = self.x
         was_position = self._mode == "position"
         self._enter("position")
-        self._pos_sp = None if position_ned_m is None else tuple(position_ned_m)
-        self._vel_sp = None if velocity_ned_m_s is None else tuple(velocity_ned_m_s)
-        self._acc_sp = None if acceleration_ned_m_s2 is None else tuple(acceleration_ned_m_s2)
+        x[X_POS_SP_NED:X_POS_SP_NED + 3] = axes_or_nan(position_ned_m)
+        x[X_VEL_SP_NED:X_VEL_SP_NED + 3] = axes_or_nan(velocity_ned_m_s)
+        x[X_ACC_SP_NED:X_ACC_SP_NED + 3] = axes_or_nan(acceleration_ned_m_s2)
         if yaw_rad is not None:
-            self._yaw_sp = float(yaw_rad)
+            x[X_YAW_SP] = float(yaw_rad)
             self._yaw_held = False
         elif not (was_position and self._yaw_held):
-            self._yaw_sp = _yaw_of(self.dynamics.quaternion_tuple)   # hold the heading from now on
+            x[X_YAW_SP] = _yaw_of(self.dynamics.quaternion_tuple)   # hold the heading from now on
             self._yaw_held = True
 
     def _enter(self, mode: str) -> None:
@@ -119,52 +229,18 @@ class Plant:
                 self.rate_controller.reset()
             if mode == "position":
                 self.position_controller.reset()
-            self._mode = mode
+            self._set_mode(mode)
+
+    def _set_mode(self, mode: str) -> None:
+        self._mode = mode
+        self._step_args = (_MODE_CODES[mode], self._dt_s, self._thrust_full_n) + self._kernel_args
 
     # --- simulation ------------------------------------------------------------------------------------------------
 
     def step(self) -> None:
         """Advance one physics step: disturbances, inner loops, mixer, rigid body."""
-        dt = self.physics_dt_s
-        dyn = self.dynamics
-        t = dyn.t_s
-        if self.disturbances is not None:
-            self._ext_force, self._ext_torque, self._wind = self.disturbances.update(t, dyn.position_tuple)
-        mode = self._mode
-        if mode == "off":
-            cmd = _MOTORS_OFF
-            self.last_thrust_n = 0.0
-            self._last_torque = _ZERO
-        else:
-            rates = dyn.rates_tuple
-            if mode == "torque":
-                torque = self._torque_sp
-            else:
-                thrust_norm = None
-                if mode == "position":
-                    q_sp, thrust_norm = self.position_controller.update(
-                        dt, dyn.position_tuple, dyn.velocity_tuple, self._yaw_sp,
-                        self._pos_sp, self._vel_sp, self._acc_sp)
-                    self._thrust_norm = thrust_norm
-                    rates_sp = self.attitude_controller.update(dyn.quaternion_tuple, q_sp)
-                elif mode == "attitude":
-                    rates_sp = self.attitude_controller.update(dyn.quaternion_tuple, self._q_sp, 0.0,
-                                                               self._rates_ff)
-                else:
-                    rates_sp = self._rates_sp
-                landed = dyn.on_ground
-                if landed:
-                    self.rate_controller.reset()   # PX4 keeps the integrators at zero while landed
-                    if mode == "position":
-                        self.position_controller.reset_integral_z()
-                torque = self.rate_controller.update(rates, rates_sp, dt, update_integral=not landed)
-            cmd, self.last_thrust_n, self._last_torque = self.mixer.mix(self._thrust_norm * self._thrust_full_n,
-                                                                        torque)
-            if mode != "torque":
-                self.rate_controller.set_saturation(self.mixer.saturation_positive, self.mixer.saturation_negative)
-        self.last_motor_cmd = cmd
-        dyn.step(dt, cmd, self._ext_force, self._ext_torque, self._wind)
-        self._steps += 1
+        while plant_step(*self._step_args):
+            self._refill_noise()   # the Dryden noise block ran out before anything moved: next block, again
 
     def run(self, duration_s: float) -> None:
         """Step for duration_s (whole physics steps)."""
@@ -182,32 +258,42 @@ class Plant:
         return self.dynamics.state
 
     @property
+    def last_motor_cmd(self) -> tuple[float, float, float, float]:
+        """Motor commands (0..1, PX4 order) of the last step."""
+        return tuple(self.x[X_MOTOR_CMD:X_MOTOR_CMD + 4].tolist())  # type: ignore[return-value]
+
+    @property
+    def last_thrust_n(self) -> float:
+        """Collective thrust (N) the mixer allocated in the last step."""
+        return float(self.x[X_THRUST_N])
+
+    @property
     def last_torque_frd_n_m(self) -> np.ndarray:
         """Torque (N m, FRD) the inner loop asked of the mixer, as allocated after saturation."""
-        return np.array(self._last_torque)
+        return self.x[X_TORQUE_FRD:X_TORQUE_FRD + 3].copy()
 
     @property
     def wind_ned_m_s(self) -> np.ndarray:
-        return np.array(self._wind)
+        return self.x[X_WIND_NED:X_WIND_NED + 3].copy()
 
     @property
     def external_force_ned_n(self) -> np.ndarray:
-        return np.array(self._ext_force)
+        return self.x[X_FORCE_EXT_NED:X_FORCE_EXT_NED + 3].copy()
 
     @property
     def external_torque_frd_n_m(self) -> np.ndarray:
-        return np.array(self._ext_torque)
+        return self.x[X_TORQUE_EXT_FRD:X_TORQUE_EXT_FRD + 3].copy()
 
     @property
     def disturbance_force_ned_n(self) -> np.ndarray:
         """True disturbance force (N, NED) of the last step: injected external force + aerodynamic drag
         (air-relative, so it includes the wind) — everything beyond thrust and gravity."""
-        return np.array(self._ext_force) + self.dynamics.drag_force_ned_n
+        return self.external_force_ned_n + self.dynamics.drag_force_ned_n
 
     @property
     def disturbance_torque_frd_n_m(self) -> np.ndarray:
         """True disturbance torque (N m, FRD) of the last step: injected external torque + rotational damping."""
-        return np.array(self._ext_torque) + self.dynamics.damping_torque_frd_n_m
+        return self.external_torque_frd_n_m + self.dynamics.damping_torque_frd_n_m
 
 
 def _clip01(v: float) -> float:
