@@ -38,7 +38,7 @@ from .reference_filter import SecondOrderReferenceFilter, filter_output, filter_
 from .sliding import wrap_angle_error
 from .types import ControlOutput, Reference, VehicleState
 
-# rows of the gain array (5 x 6, one column per channel x, y, z, roll, pitch, yaw)
+# columns of the gain array (6 x 5, one row per channel x, y, z, roll, pitch, yaw)
 GAIN_LAMBDA_PER_S = 0           # Lambda
 GAIN_K_SWITCH = 1               # K (m/s^2, rad/s^2)
 GAIN_BOUNDARY_LAYER = 2         # phi of sat(s / phi) (SMC)
@@ -71,11 +71,11 @@ class SlidingModeGains:
         self.k_linear_per_s = tuple(float(v) for v in k_linear_per_s)
 
     def array(self) -> np.ndarray:
-        """The gains as the kernels take them: 5 x 6, rows GAIN_*."""
-        g = np.empty((5, 6))
-        g[GAIN_LAMBDA_PER_S], g[GAIN_K_SWITCH], g[GAIN_BOUNDARY_LAYER] = (self.lambda_per_s, self.k_switch,
-                                                                          self.boundary_layer)
-        g[GAIN_KAPPA], g[GAIN_K_LINEAR_PER_S] = self.kappa, self.k_linear_per_s
+        """The gains as the kernels take them: 6 x 5, a row per channel, columns GAIN_*."""
+        g = np.empty((6, 5))
+        g[:, GAIN_LAMBDA_PER_S], g[:, GAIN_K_SWITCH] = self.lambda_per_s, self.k_switch
+        g[:, GAIN_BOUNDARY_LAYER], g[:, GAIN_KAPPA] = self.boundary_layer, self.kappa
+        g[:, GAIN_K_LINEAR_PER_S] = self.k_linear_per_s
         return g
 
 
@@ -101,18 +101,18 @@ def generalized_coordinates(state: VehicleState) -> tuple[np.ndarray, np.ndarray
 
 
 @njit
-def channel(gains: np.ndarray, i: int, use_tanh: bool, e: float, e_dot: float, qd_ddot: float
-            ) -> tuple[float, float]:
-    """(commanded acceleration, s) of channel i: q_d'' - Lambda e' - K_s s - K sw(s), s = e' + Lambda e;
+def channel(gains: np.ndarray, use_tanh: bool, e: float, e_dot: float, qd_ddot: float) -> tuple[float, float]:
+    """(commanded acceleration, s) of one channel with gains `gains` (its row of the gain array) for the error e,
+    e' and the reference's q_d'': q_d'' - Lambda e' - K_s s - K sw(s), s = e' + Lambda e;
     sw = tanh(kappa s) (SMC+DO) or sat(s / phi) (SMC)."""
-    lam = float(gains[GAIN_LAMBDA_PER_S, i])
+    lam = float(gains[GAIN_LAMBDA_PER_S])
     s = e_dot + lam * e
     if use_tanh:
-        sw = math.tanh(float(gains[GAIN_KAPPA, i]) * s)
+        sw = math.tanh(float(gains[GAIN_KAPPA]) * s)
     else:
-        x = s / float(gains[GAIN_BOUNDARY_LAYER, i])
+        x = s / float(gains[GAIN_BOUNDARY_LAYER])
         sw = -1.0 if x < -1.0 else 1.0 if x > 1.0 else x
-    k_linear, k_switch = float(gains[GAIN_K_LINEAR_PER_S, i]), float(gains[GAIN_K_SWITCH, i])
+    k_linear, k_switch = float(gains[GAIN_K_LINEAR_PER_S]), float(gains[GAIN_K_SWITCH])
     return qd_ddot - lam * e_dot - k_linear * s - k_switch * sw, s
 
 
@@ -122,12 +122,12 @@ def unified_law(model_params: np.ndarray, gains: np.ndarray, use_tanh: bool, q, 
     """The paper's law on all six channels of the fully actuated model (no allocation): (u, s), 6 each."""
     e = (q[0] - q_d[0], q[1] - q_d[1], q[2] - q_d[2],
          wrap_pi(q[3] - q_d[3]), wrap_pi(q[4] - q_d[4]), wrap_pi(q[5] - q_d[5]))
-    a0, s0 = channel(gains, 0, use_tanh, e[0], q_dot[0] - q_d_dot[0], q_d_ddot[0])
-    a1, s1 = channel(gains, 1, use_tanh, e[1], q_dot[1] - q_d_dot[1], q_d_ddot[1])
-    a2, s2 = channel(gains, 2, use_tanh, e[2], q_dot[2] - q_d_dot[2], q_d_ddot[2])
-    a3, s3 = channel(gains, 3, use_tanh, e[3], q_dot[3] - q_d_dot[3], q_d_ddot[3])
-    a4, s4 = channel(gains, 4, use_tanh, e[4], q_dot[4] - q_d_dot[4], q_d_ddot[4])
-    a5, s5 = channel(gains, 5, use_tanh, e[5], q_dot[5] - q_d_dot[5], q_d_ddot[5])
+    a0, s0 = channel(gains[0], use_tanh, e[0], q_dot[0] - q_d_dot[0], q_d_ddot[0])
+    a1, s1 = channel(gains[1], use_tanh, e[1], q_dot[1] - q_d_dot[1], q_d_ddot[1])
+    a2, s2 = channel(gains[2], use_tanh, e[2], q_dot[2] - q_d_dot[2], q_d_ddot[2])
+    a3, s3 = channel(gains[3], use_tanh, e[3], q_dot[3] - q_d_dot[3], q_d_ddot[3])
+    a4, s4 = channel(gains[4], use_tanh, e[4], q_dot[4] - q_d_dot[4], q_d_ddot[4])
+    a5, s5 = channel(gains[5], use_tanh, e[5], q_dot[5] - q_d_dot[5], q_d_ddot[5])
     t = model_terms(model_params, q, q_dot)
     tau = rotational_effort(model_params, t, (a3, a4, a5))
     rot = wt_mul(t.cr, t.sr, t.cp, t.sp, tau[0], tau[1], tau[2])
@@ -169,9 +169,9 @@ def tick(model_params: np.ndarray, alloc_params: np.ndarray, gains: np.ndarray, 
     ra0, ra1, ra2 = (float(ref_acceleration_ned_m_s2[0]), float(ref_acceleration_ned_m_s2[1]),
                      float(ref_acceleration_ned_m_s2[2]))
     m, weight_n = float(model_params[MODEL_MASS_KG]), float(model_params[MODEL_WEIGHT_N])
-    a0, s0 = channel(gains, 0, use_tanh, q[0] - rp0, q_dot[0] - rv0, ra0)
-    a1, s1 = channel(gains, 1, use_tanh, q[1] - rp1, q_dot[1] - rv1, ra1)
-    a2, s2 = channel(gains, 2, use_tanh, q[2] - rp2, q_dot[2] - rv2, ra2)
+    a0, s0 = channel(gains[0], use_tanh, q[0] - rp0, q_dot[0] - rv0, ra0)
+    a1, s1 = channel(gains[1], use_tanh, q[1] - rp1, q_dot[1] - rv1, ra1)
+    a2, s2 = channel(gains[2], use_tanh, q[2] - rp2, q_dot[2] - rv2, ra2)
     u_p = (m * a0 - d[0], m * a1 - d[1], m * a2 - weight_n - d[2])
     thrust_n, r_sp, limited = thrust_and_attitude_rows(alloc_params, u_p[0], u_p[1], u_p[2], yaw_ref_rad)
     roll_sp = math.atan2(r_sp[7], r_sp[8])
@@ -187,9 +187,9 @@ def tick(model_params: np.ndarray, alloc_params: np.ndarray, gains: np.ndarray, 
         filter_update(filter_omega_rad_s, filter_state, (roll_sp, pitch_sp), dt_s)
         roll_d, roll_d_dot, roll_d_ddot = filter_output(filter_state, 0)
         pitch_d, pitch_d_dot, pitch_d_ddot = filter_output(filter_state, 1)
-        a3, s3 = channel(gains, 3, use_tanh, wrap_pi(q[3] - roll_d), q_dot[3] - roll_d_dot, roll_d_ddot)
-        a4, s4 = channel(gains, 4, use_tanh, wrap_pi(q[4] - pitch_d), q_dot[4] - pitch_d_dot, pitch_d_ddot)
-        a5, s5 = channel(gains, 5, use_tanh, wrap_pi(q[5] - yaw_ref_rad), q_dot[5] - yaw_rate_ref_rad_s,
+        a3, s3 = channel(gains[3], use_tanh, wrap_pi(q[3] - roll_d), q_dot[3] - roll_d_dot, roll_d_ddot)
+        a4, s4 = channel(gains[4], use_tanh, wrap_pi(q[4] - pitch_d), q_dot[4] - pitch_d_dot, pitch_d_ddot)
+        a5, s5 = channel(gains[5], use_tanh, wrap_pi(q[5] - yaw_ref_rad), q_dot[5] - yaw_rate_ref_rad_s,
                          yaw_acceleration_ref_rad_s2)
         s_eta = (s3, s4, s5)
         cr, sr, cp, sp = terms.cr, terms.sr, terms.cp, terms.sp
@@ -224,7 +224,8 @@ def _vectors(*vectors) -> tuple:
 
 
 class SlidingModeController:
-    """SMC (switching 'sat', no observer) or SMC+DO (switching 'tanh', with observer)."""
+    """SMC (switching 'sat', no observer) or SMC+DO (switching 'tanh', with observer). Model, gains, allocator,
+    observer and filter are bound to the compiled tick at construction (their arrays are updated in place)."""
 
     def __init__(self, model: UnifiedModel, gains: SlidingModeGains, allocator: Allocator,
                  observer: DisturbanceObserver | None, switching_mode: str, output: str = "torque",
@@ -234,11 +235,11 @@ class SlidingModeController:
         if switching_mode not in ("sat", "tanh"):
             raise ValueError(f"unknown switching mode {switching_mode!r}")
         self.model, self.gains, self.allocator = model, gains, allocator
-        self.observer = observer
+        self._observer = observer
         self.switching_mode = switching_mode
         self.output = output
         self.attitude_filter = SecondOrderReferenceFilter(attitude_filter_rad_s, 2)
-        self.state = np.zeros(CTRL_STATE_SIZE)
+        self._state = np.zeros(CTRL_STATE_SIZE)
         if observer is None:
             self._observer_mode = OBSERVER_NONE
             obs_params, obs_state = np.zeros((3, 6)), np.zeros(OBS_STATE_SIZE)
@@ -248,12 +249,17 @@ class SlidingModeController:
         self._gain_array = gains.array()
         # the kernel's arguments that stay the same from tick to tick (arrays updated in place)
         self._fixed_args = (model.params, allocator.params, self._gain_array, switching_mode == "tanh",
-                            output == "torque", self.attitude_filter.omega, self.attitude_filter.state, self.state,
+                            output == "torque", self.attitude_filter.omega, self.attitude_filter.state, self._state,
                             self._observer_mode, obs_params, obs_state)
+
+    @property
+    def observer(self) -> DisturbanceObserver | None:
+        """The disturbance observer (None for SMC); fixed at construction."""
+        return self._observer
 
     def reset(self) -> None:
         """Drop all history (observer included), e.g. when the autopilot takes control back."""
-        self.state[:] = 0.0
+        self._state[:] = 0.0
         self.attitude_filter.reset()
         if self.observer is not None:
             self.observer.reset()
@@ -274,7 +280,7 @@ class SlidingModeController:
                 or type(ra) is not _ndarray):
             pos, vel, quat, rates, rp, rv, ra = _vectors(pos, vel, quat, rates, rp, rv, ra)
         t = float(t_s)
-        obs = self.observer
+        obs = self._observer
         if obs is not None:
             if self._observer_mode == OBSERVER_GIVEN:      # plain Python; the tick reads d^ from its state
                 q, q_dot = state_coordinates(pos, vel, quat, rates)
