@@ -20,7 +20,9 @@ observer keep their parameters and state in float arrays (slots named by module 
 and updates in place; `update` only passes them with the sample and builds the `ControlOutput`. Plain Python
 around the kernel: the acceleration-form observer (its estimate is passed in) and, with an input delay, the
 observer's history of recorded inputs. Compiled and plain-Python runs (NUMBA_DISABLE_JIT=1) agree to rounding:
-numba's libm calls may differ from CPython's in the last bit (tests/unit/test_law_compiled.py).
+numba's libm calls may differ from CPython's in the last bit (tests/unit/test_law_compiled.py). Constructing a
+controller loads the compiled tick from the on-disk cache (~0.3 s once per process; the very first time it
+compiles, ~10 s), so no flight stalls at its first sample.
 """
 from __future__ import annotations
 
@@ -29,7 +31,7 @@ import math
 import numpy as np
 
 from ..frames import quat_to_euler_tuple, rotation_to_quat_tuple, wrap_pi
-from ..jit import njit
+from ..jit import COMPILED, njit
 from .allocation import Allocator, normalized_thrust, thrust_and_attitude_rows, thrust_and_torque
 from .model import (MODEL_MASS_KG, MODEL_WEIGHT_N, UnifiedModel, float6, model_terms, rotational_effort,
                     translational_terms, wt_mul, wt_solve)
@@ -242,15 +244,28 @@ class SlidingModeController:
         self._state = np.zeros(CTRL_STATE_SIZE)
         if observer is None:
             self._observer_mode = OBSERVER_NONE
-            obs_params, obs_state = np.zeros((3, 6)), np.zeros(OBS_STATE_SIZE)
+            self._observer_params, obs_state = np.zeros((3, 6)), np.zeros(OBS_STATE_SIZE)
         else:
             self._observer_mode = OBSERVER_COMPILED if observer.form == "auxiliary" else OBSERVER_GIVEN
-            obs_params, obs_state = observer.params, observer.state
+            self._observer_params, obs_state = observer.params, observer.state
         self._gain_array = gains.array()
         # the kernel's arguments that stay the same from tick to tick (arrays updated in place)
-        self._fixed_args = (model.params, allocator.params, self._gain_array, switching_mode == "tanh",
-                            output == "torque", self.attitude_filter.omega, self.attitude_filter.state, self._state,
-                            self._observer_mode, obs_params, obs_state)
+        self._fixed_args = self._kernel_args(self.attitude_filter.state, self._state, obs_state)
+        if COMPILED:
+            self._warm_up(obs_state)
+
+    def _kernel_args(self, filter_state: np.ndarray, ctrl_state: np.ndarray, observer_state: np.ndarray) -> tuple:
+        """The leading arguments of `tick` (parameters and the state arrays it updates)."""
+        return (self.model.params, self.allocator.params, self._gain_array, self.switching_mode == "tanh",
+                self.output == "torque", self.attitude_filter.omega, filter_state, ctrl_state, self._observer_mode,
+                self._observer_params, observer_state)
+
+    def _warm_up(self, observer_state: np.ndarray) -> None:
+        """Load (first time ever: compile, ~10 s) the tick now, not at the first sample of a flight: one tick at
+        rest on copies of the state arrays, so nothing of this controller changes."""
+        zero3 = np.zeros(3)
+        tick(*self._kernel_args(self.attitude_filter.state.copy(), self._state.copy(), observer_state.copy()),
+             0.0, zero3, zero3, np.array([1.0, 0.0, 0.0, 0.0]), zero3, zero3, zero3, zero3, 0.0, 0.0, 0.0)
 
     @property
     def observer(self) -> DisturbanceObserver | None:
