@@ -23,7 +23,19 @@ REQUIRED = dataclasses.MISSING
 
 
 class ConfigError(ValueError):
-    """A config file is wrong; the message is one line: 'FILE: KEY: what is wrong (allowed ..., unit)'."""
+    """A config file is wrong; the message is one line: 'FILE: KEY: what is wrong (allowed ..., unit)'.
+
+    Line breaks and other control characters that came from the file (e.g. in a key) are shown escaped."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(_one_line(str(message)))
+
+
+def _one_line(text: str) -> str:
+    """`text` with control characters escaped as in a Python literal (a newline becomes \\n)."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in text)
 
 
 def spec(unit: str, description: str, default: Any = REQUIRED, *, min: float | None = None,
