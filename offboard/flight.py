@@ -35,8 +35,8 @@ from .control.types import VehicleState
 from .flight_core import (DONE, EXIT_FAILED, EXIT_HANDOVER, EXIT_OK, EXIT_SIGINT, EXIT_SIGTERM, FLYING, HANDOVER,
                           LAND, LANDED_ON_GROUND, PRESTREAM, STREAMING, TAKEOFF, TRACK, FlightCore, FlightPlan,
                           LatencyEstimator, StateAssembler, StateCheck, TickResult)
-from .flightlog import FlightLog, clean_text
-from .frames import euler_rate_matrix, quat_to_euler
+from .flightlog import FlightLog, warm_up
+from .frames import quat_to_euler, quat_to_euler_tuple
 from .link.autopilots import Autopilot, ArduPilot, AP_GUIDED, AP_GUIDED_NOGPS, GUID_OPTIONS_THRUST_BIT, \
     detect, result_name
 from .link.transport import LinkError, MavlinkLink, parse_url
@@ -44,6 +44,15 @@ from .report import Series
 from .settings import Mission
 
 COMMAND_TRIES = 3                 # a COMMAND_LONG is sent up to this often within timeouts.command_s
+NAN = math.nan
+_NAN3, _NAN6, _NAN11 = (NAN,) * 3, (NAN,) * 6, (NAN,) * 11
+_LPN, _AQ, _HB = (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                  mavlink.MAVLINK_MSG_ID_HEARTBEAT)
+# the other messages we read (everything else, e.g. the autopilot's ATTITUDE or GLOBAL_POSITION_INT streams, is
+# dropped at the first look)
+_READ = frozenset((mavlink.MAVLINK_MSG_ID_TIMESYNC, mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_COMMAND_ACK,
+                   mavlink.MAVLINK_MSG_ID_STATUSTEXT, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+                   mavlink.MAVLINK_MSG_ID_DEBUG_VECT, mavlink.MAVLINK_MSG_ID_PARAM_VALUE))
 
 
 class FlightError(RuntimeError):
@@ -66,7 +75,7 @@ class FlightResult:
 
 
 class _Track:
-    """Rows of the tracking phase, for the summary metrics."""
+    """Rows of the tracking phase, for the summary metrics (floats and tuples; arrays once at the end)."""
 
     def __init__(self) -> None:
         self.t, self.p, self.r, self.yaw, self.yaw_r, self.d_true, self.d_hat = [], [], [], [], [], [], []
@@ -136,10 +145,11 @@ class FlightRunner:
         self.last_sample_wall = 0.0
         self.last_hb_wall = 0.0
         self.last_state: Optional[VehicleState] = None
-        self.d_true = np.full(6, math.nan)
-        self._dist_f = np.full(3, math.nan)
-        self._dist_t = np.full(3, math.nan)
+        self._dist_f = _NAN3           # the mock's true disturbance force (N, NED) and torque (N m, FRD)
+        self._dist_t = _NAN3
         self.ticks = 0
+        warm_up()                            # the compiled kernels of the tick, before the link is open
+        quat_to_euler_tuple(1.0, 0.0, 0.0, 0.0)
         self.t0_wall = time.monotonic()
         self._loop: Optional[asyncio.AbstractEventLoop] = None
         self._signal: Optional[int] = None
@@ -148,7 +158,7 @@ class FlightRunner:
 
     def _on_message(self, m, t_rx_ns: int) -> None:
         mid = m._header.msgId
-        if mid == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+        if mid == _LPN:
             if self.autopilot is None:
                 self._early = self._early[-3:] + [m]
                 return
@@ -157,16 +167,16 @@ class FlightRunner:
                 self._on_state(st, t_rx_ns)
             elif self.assembler.reason is not None:
                 self._on_bad_sample(m.time_boot_ms * 1e-3, self.assembler.reason)
-        elif mid == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+        elif mid == _AQ:
             if self.autopilot is not None:
                 self.assembler.attitude(m.time_boot_ms, (m.q1, m.q2, m.q3, m.q4),
                                         (m.rollspeed, m.pitchspeed, m.yawspeed))
             else:
                 self._early = self._early[-3:] + [m]
-        elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+        elif mid == _HB:
             self._on_heartbeat(m)
-        elif self.autopilot is None:          # nothing but the autopilot's HEARTBEAT counts before we found it
-            return
+        elif self.autopilot is None or mid not in _READ:   # nothing but the autopilot's HEARTBEAT counts before
+            return                                          # we found it
         elif mid == mavlink.MAVLINK_MSG_ID_TIMESYNC:
             self._on_timesync(m)
         elif mid == mavlink.MAVLINK_MSG_ID_ODOMETRY:
@@ -191,9 +201,9 @@ class FlightRunner:
             name = m.name if isinstance(m.name, str) else m.name.decode(errors="replace")
             name = name.rstrip("\x00")
             if name == "DIST_F":
-                self._dist_f = np.array([m.x, m.y, m.z])
+                self._dist_f = (float(m.x), float(m.y), float(m.z))
             elif name == "DIST_T":
-                self._dist_t = np.array([m.x, m.y, m.z])
+                self._dist_t = (float(m.x), float(m.y), float(m.z))
         elif mid == mavlink.MAVLINK_MSG_ID_PARAM_VALUE:
             name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode(errors="replace")
             fut = self._params.get(name.rstrip("\x00"))
@@ -367,57 +377,48 @@ class FlightRunner:
     # --- log ------------------------------------------------------------------------------------------------
 
     def _log_row(self, st: VehicleState, res: TickResult, event: str = "") -> None:
-        """The tick's row (built from Python floats: formatting numpy scalars costs twice as much)."""
+        """The tick's row, built from Python floats (numpy scalars and small arrays cost several times more)."""
         core = self.core
-        eta = quat_to_euler(st.quaternion)
+        pos = st.position_ned_m.tolist()
+        qw, qx, qy, qz = st.quaternion.tolist()
+        roll, pitch, yaw = quat_to_euler_tuple(qw, qx, qy, qz)
         ref, out = res.reference, res.out
-        if core.phase == TRACK and ref is not None and out is not None:
-            w = euler_rate_matrix(eta[0], eta[1])
-            d_true = np.concatenate((self._dist_f, w.T @ self._dist_t))
-            self.track.add(core.t_track, st.position_ned_m.copy(), ref.position_ned_m.copy(), float(eta[2]),
-                           ref.yaw_rad, d_true, out.d_hat)
-        if self.log is None:
-            return
-        nan3 = [math.nan] * 3
-        eta_l = eta.tolist()
+        # the true disturbance (mock only): force as is, torque as generalized force W^T tau (W: Euler rates ->
+        # body rates), written as the matrix product sums it
+        fx, fy, fz = self._dist_f
+        tx, ty, tz = self._dist_t
+        if tx == tx and ty == ty and tz == tz:
+            cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+            d_true = (fx, fy, fz, tx + 0.0 * ty + 0.0 * tz, 0.0 * tx + cr * ty + -sr * tz,
+                      -sp * tx + sr * cp * ty + cr * cp * tz)
+        else:
+            d_true = (fx, fy, fz, NAN, NAN, NAN)
+        phase = core.phase
         if ref is not None:
             rp, rv, ryaw = ref.position_ned_m.tolist(), ref.velocity_ned_m_s.tolist(), float(ref.yaw_rad)
-            err = (st.position_ned_m - ref.position_ned_m).tolist()
-            eyaw = math.atan2(math.sin(eta_l[2] - ryaw), math.cos(eta_l[2] - ryaw))
+            err = (pos[0] - rp[0], pos[1] - rp[1], pos[2] - rp[2])
+            eyaw = math.atan2(math.sin(yaw - ryaw), math.cos(yaw - ryaw))
+            if phase == TRACK and out is not None:
+                self.track.add(core.t_track, pos, rp, yaw, ref.yaw_rad, d_true, out.d_hat_tuple)
         else:
-            rp = rv = err = nan3
-            ryaw = eyaw = math.nan
+            rp = rv = err = _NAN3
+            ryaw = eyaw = NAN
+        if self.log is None:
+            return
         if out is not None:
-            u, dh = list(out._u), list(out._d_hat)      # the output's float tuples (no array round trip)
+            u, dh = out.u_tuple, out.d_hat_tuple
         else:
-            u = dh = [math.nan] * 6
-        if math.isnan(self._dist_f[0]):
-            d_true_l = [math.nan] * 6
-        else:
-            w = euler_rate_matrix(eta_l[0], eta_l[1])
-            d_true_l = self._dist_f.tolist() + (w.T @ self._dist_t).tolist()
-        sp = list(res.setpoint) if res.setpoint else [math.nan] * 11
+            u = dh = _NAN6
+        if fx != fx:
+            d_true = _NAN6
         ls = self.link.stats
         t_s = st.t_s
-        row = [time.monotonic() - self.t0_wall, t_s, int(round(t_s * 1000)),
-               core.t_track if core.phase == TRACK else math.nan, core.phase, self.ms.law, self.ms.output]
-        row += st.position_ned_m.tolist()
-        row += st.velocity_ned_m_s.tolist()
-        row += st.quaternion.tolist()
-        row += eta_l
-        row += st.rates_frd_rad_s.tolist()
-        row += rp
-        row += rv
-        row.append(ryaw)
-        row += err
-        row.append(eyaw)
-        row += u
-        row += dh
-        row += d_true_l
-        row += sp
-        row += [ls.rx_messages, ls.rx_bad, ls.rx_foreign, ls.rx_rejected, ls.tx_messages, ls.tx_errors,
-                self.bad_samples, clean_text(event)]
-        self.log.write(row)
+        self.log.write_fields(
+            [time.monotonic() - self.t0_wall, t_s, round(t_s * 1000), core.t_track if phase == TRACK else NAN,
+             *pos, *st.velocity_ned_m_s.tolist(), qw, qx, qy, qz, roll, pitch, yaw, *st.rates_frd_rad_s.tolist(),
+             *rp, *rv, ryaw, *err, eyaw, *u, *dh, *d_true, *(res.setpoint or _NAN11),
+             ls.rx_messages, ls.rx_bad, ls.rx_foreign, ls.rx_rejected, ls.tx_messages, ls.tx_errors, self.bad_samples],
+            phase, self.ms.law, self.ms.output, event)
 
     # --- commands -------------------------------------------------------------------------------------------
 

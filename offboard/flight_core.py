@@ -20,10 +20,10 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from .control.law import SlidingModeController
 from .control.types import ControlOutput, Reference, VehicleState
-from .frames import euler_to_quat, quat_to_euler
+from .frames import euler_to_quat, quat_to_euler_tuple
 from .link.autopilots import Autopilot, attitude_to_rates, restamp
 from .settings import Mission
-from .trajectory import Waypoints, min_jerk
+from .trajectory import Sample, Waypoints, min_jerk, reference
 
 # phases; the ones in which we stream setpoints:
 PRESTREAM, TAKEOFF, TRACK, LAND, TOUCHDOWN = "prestream", "takeoff", "track", "land", "touchdown"
@@ -43,8 +43,8 @@ class StateAssembler:
     (None when the sample is merely incomplete: no attitude close enough in time)."""
 
     def __init__(self, quaternion_tolerance: float = 0.01) -> None:
-        self._q: Optional[np.ndarray] = None
-        self._rates: Optional[np.ndarray] = None
+        self._q: Optional[tuple] = None            # unit quaternion (floats) of the last good attitude
+        self._rates: tuple = (0.0, 0.0, 0.0)
         self._t_att_ms = -1
         self._att_bad: Optional[str] = None
         self._tol = quaternion_tolerance
@@ -63,14 +63,14 @@ class StateAssembler:
             self._att_bad = f"attitude quaternion not unit (|q| = {n:.3g})"
             return
         self._att_bad = None
-        self._q = np.array((w / n, x / n, y / n, z / n))
-        self._rates = np.array((p, qr, r), dtype=float)
+        self._q = (w / n, x / n, y / n, z / n)
+        self._rates = (float(p), float(qr), float(r))
 
     def position(self, time_boot_ms: int, pos_ned: tuple, vel_ned: tuple) -> Optional[VehicleState]:
         """A complete state sample, or None (see `reason`)."""
         self.reason = None
-        if abs(int(time_boot_ms) - self._t_att_ms) > ATTITUDE_MATCH_S * 1000 or (
-                self._q is None and self._att_bad is None):
+        t_ms = int(time_boot_ms)
+        if abs(t_ms - self._t_att_ms) > ATTITUDE_MATCH_S * 1000 or (self._q is None and self._att_bad is None):
             return None
         if self._att_bad is not None:
             self.reason = self._att_bad
@@ -81,10 +81,10 @@ class StateAssembler:
             self.reason = "non-finite position or velocity"
             return None
         q = self._q
-        dt = (int(time_boot_ms) - self._t_att_ms) * 1e-3
-        if dt != 0.0:
+        if t_ms != self._t_att_ms:
             # the attitude is from another sample time (lost or late on the way): carry it to this one with the
             # body rates, q (x) [1, w dt / 2], normalized
+            dt = (t_ms - self._t_att_ms) * 1e-3
             p, qr, r = self._rates
             h = 0.5 * dt
             bw, bx, by, bz = 1.0, p * h, qr * h, r * h
@@ -92,9 +92,9 @@ class StateAssembler:
             qn = (w0 * bw - x0 * bx - y0 * by - z0 * bz, w0 * bx + x0 * bw + y0 * bz - z0 * by,
                   w0 * by - x0 * bz + y0 * bw + z0 * bx, w0 * bz + x0 * by - y0 * bx + z0 * bw)
             n = math.sqrt(qn[0] * qn[0] + qn[1] * qn[1] + qn[2] * qn[2] + qn[3] * qn[3])
-            q = np.array((qn[0] / n, qn[1] / n, qn[2] / n, qn[3] / n))
+            q = (qn[0] / n, qn[1] / n, qn[2] / n, qn[3] / n)
         return VehicleState(time_boot_ms * 1e-3, np.array((x, y, z), dtype=float),
-                            np.array((vx, vy, vz), dtype=float), q, self._rates)
+                            np.array((vx, vy, vz), dtype=float), np.array(q), np.array(self._rates))
 
 
 class StateCheck:
@@ -189,13 +189,6 @@ class LatencyEstimator:
         return self.estimate_s
 
 
-def tilt_rad(q) -> float:
-    """Angle between body z and world z (rad)."""
-    w, x, y, z = q
-    c = 1.0 - 2.0 * (x * x + y * y)
-    return math.acos(max(-1.0, min(1.0, c)))
-
-
 def check_limits(state: VehicleState, home_ned, safety, phase: str) -> Optional[str]:
     """The first safety limit the state breaks (a one-line reason), or None. (Scalar math: it runs every tick.)"""
     px, py, pz = state.position_ned_m.tolist()
@@ -206,7 +199,8 @@ def check_limits(state: VehicleState, home_ned, safety, phase: str) -> Optional[
         return f"geofence: {horiz:.1f} m from the take-off point (limit {safety.geofence_radius_m:g} m)"
     if height > safety.geofence_max_altitude_m:
         return f"geofence: {height:.1f} m above the take-off point (limit {safety.geofence_max_altitude_m:g} m)"
-    tilt = math.degrees(tilt_rad(state.quaternion.tolist()))
+    _, x, y, _ = state.quaternion.tolist()
+    tilt = math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y)))))  # body z from world z
     if tilt > safety.tilt_limit_deg:
         return f"tilt {tilt:.0f} deg exceeds the limit of {safety.tilt_limit_deg:g} deg"
     if phase == TRACK and height < safety.min_altitude_m:
@@ -214,6 +208,7 @@ def check_limits(state: VehicleState, home_ned, safety, phase: str) -> Optional[
     return None
 
 
+_NAN6 = (math.nan,) * 6
 MIN_JERK_PEAK = 10.0 / math.sqrt(3.0)   # peak acceleration of a min-jerk leg = 5.77 L / T^2
 
 
@@ -246,6 +241,16 @@ class FlightPlan:
         self.takeoff_s = 0.0
         self.landing_s = 0.0
 
+    @property
+    def home(self) -> np.ndarray:
+        """The take-off point (NED, m); the references are relative to it."""
+        return self._home_ned
+
+    @home.setter
+    def home(self, position_ned) -> None:
+        self._home_ned = np.array(position_ned, dtype=float)
+        self._home = tuple(self._home_ned.tolist())
+
     def start_takeoff(self, position_ned: np.ndarray, yaw_rad: float) -> None:
         """Arming point = home; legs up to the start altitude, then across to the start."""
         self.home = np.array(position_ned, dtype=float)
@@ -259,25 +264,30 @@ class FlightPlan:
         self._across = Waypoints([p1, p2], leg_speed(p1, p2, ts.transit_speed_m_s, a), 0.0, start.yaw_rad)
         self._t_up = self._up.duration_s
         self._yaw0, self._yaw1 = yaw_rad, start.yaw_rad
+        self._dyaw = math.atan2(math.sin(self._yaw1 - self._yaw0), math.cos(self._yaw1 - self._yaw0))
         self.takeoff_s = self._t_up + self._across.duration_s + ts.settle_s
 
     def takeoff_reference(self, t_s: float) -> Reference:
         """Reference t_s after arming; yaw turns from the initial heading to the start's during the climb."""
+        return reference(self.takeoff_tuple(t_s))
+
+    def takeoff_tuple(self, t_s: float) -> Sample:
+        """`takeoff_reference` as Python floats (see trajectory.Sample)."""
         if t_s <= self._t_up:
-            ref = self._up.sample(t_s)
+            p, v, a = self._up.sample_tuple(t_s)[:3]
             s, sd, sdd = min_jerk(t_s / self._t_up if self._t_up > 0 else 1.0)
-            dyaw = math.atan2(math.sin(self._yaw1 - self._yaw0), math.cos(self._yaw1 - self._yaw0))
-            ref.yaw_rad = self._yaw0 + s * dyaw
-            ref.yaw_rate_rad_s = sd / self._t_up * dyaw
-            ref.yaw_acceleration_rad_s2 = sdd / self._t_up ** 2 * dyaw
-            return ref
-        ref = self._across.sample(t_s - self._t_up)
-        return ref
+            dyaw = self._dyaw
+            return p, v, a, self._yaw0 + s * dyaw, sd / self._t_up * dyaw, sdd / self._t_up ** 2 * dyaw
+        return self._across.sample_tuple(t_s - self._t_up)
 
     def track_reference(self, t_s: float) -> Reference:
-        ref = self.trajectory.sample(t_s)
-        ref.position_ned_m = ref.position_ned_m + self.home
-        return ref
+        return reference(self.track_tuple(t_s))
+
+    def track_tuple(self, t_s: float) -> Sample:
+        """`track_reference` as Python floats: the trajectory moved to the take-off point."""
+        (x, y, z), v, a, yaw, yaw_rate, yaw_acc = self.trajectory.sample_tuple(t_s)
+        hx, hy, hz = self._home
+        return (x + hx, y + hy, z + hz), v, a, yaw, yaw_rate, yaw_acc
 
     def start_landing(self, position_ned: np.ndarray, yaw_rad: float) -> None:
         p0 = np.array(position_ned, dtype=float)
@@ -290,7 +300,7 @@ class FlightPlan:
         return self._landing.sample(t_s)
 
 
-@dataclass
+@dataclass(slots=True)
 class TickResult:
     """What one tick decided: the setpoint message to send (None: send nothing) and the log values."""
     message: object = None
@@ -358,8 +368,8 @@ class FlightCore:
 
     def idle_setpoint(self, state: VehicleState) -> TickResult:
         """Level attitude at the current heading and zero thrust: the pre-stream / on-ground answer."""
-        yaw = float(quat_to_euler(state.quaternion)[2])
-        q = euler_to_quat(0.0, 0.0, yaw)
+        w, x, y, z = state.quaternion.tolist()
+        q = euler_to_quat(0.0, 0.0, quat_to_euler_tuple(w, x, y, z)[2])
         t_ms = int(round(state.t_s * 1000))
         if self.ms.output == "torque":
             msg = self.autopilot.torque_setpoint(t_ms, self.target, np.zeros(3), 0.0)
@@ -368,9 +378,19 @@ class FlightCore:
             msg = self.autopilot.rates_setpoint(t_ms, self.target, np.zeros(3), 0.0)
             sp = (math.nan,) * 4 + (0.0, 0.0, 0.0, 0.0) + (math.nan,) * 3
         else:
-            msg = self.autopilot.attitude_setpoint(t_ms, self.target, q, 0.0)
-            sp = tuple(float(v) for v in q) + (0.0,) + (math.nan,) * 6
+            q = tuple(q.tolist())
+            msg = self._attitude_message(t_ms, q, 0.0)
+            sp = q + (0.0,) + _NAN6
         return TickResult(message=msg, setpoint=sp)
+
+    def _attitude_message(self, t_ms: int, q: tuple, thrust: float):
+        """The attitude setpoint message: one object, refilled tick after tick (it is packed on send)."""
+        msg = self._att_msg
+        if msg is None:
+            msg = self._att_msg = self.autopilot.attitude_setpoint(t_ms, self.target, q, thrust)
+        else:
+            self.autopilot.refill_attitude_setpoint(msg, t_ms, q, thrust)
+        return msg
 
     def tick(self, state: VehicleState) -> TickResult:
         """One state sample: phase transitions, the reference, the controller, the setpoint message."""
@@ -404,7 +424,7 @@ class FlightCore:
                 self.enter(TRACK, t)
                 done, ph, tau = TAKEOFF, TRACK, 0.0
             else:
-                ref = self.plan.takeoff_reference(tau)
+                ref = reference(self.plan.takeoff_tuple(tau))
         if ph == TRACK:
             if tau >= self.ms.duration_s - 1e-9:
                 yaw = self.plan.track_reference(self.ms.duration_s).yaw_rad
@@ -412,7 +432,7 @@ class FlightCore:
                 self.enter(LAND, t)
                 done, ph, tau = TRACK, LAND, 0.0
             else:
-                ref = self.plan.track_reference(tau)
+                ref = reference(self.plan.track_tuple(tau))
                 self.t_track = tau
         if ph == LAND:
             self.t_track = math.nan
@@ -444,13 +464,7 @@ class FlightCore:
             res.message = self.autopilot.rates_setpoint(t_ms, self.target, rates, thrust)
             res.setpoint = (math.nan,) * 4 + (thrust,) + tuple(float(v) for v in rates) + (math.nan,) * 3
         else:
-            q = out._attitude_sp                 # the output's float tuple (no array round trip)
-            msg = self._att_msg
-            if msg is None:
-                msg = self._att_msg = self.autopilot.attitude_setpoint(t_ms, self.target, q, thrust)
-            else:                                # one message object, refilled each tick (packed on send)
-                self.autopilot.refill_attitude_setpoint(msg, t_ms, q, thrust)
-            res.message = msg
-            res.setpoint = (q[0], q[1], q[2], q[3], thrust, math.nan, math.nan, math.nan, math.nan, math.nan,
-                            math.nan)
+            q = out.attitude_sp_tuple            # the output's float tuple (no array round trip)
+            res.message = self._attitude_message(t_ms, q, thrust)
+            res.setpoint = (q[0], q[1], q[2], q[3], thrust) + _NAN6
         return res

@@ -2,6 +2,9 @@
 
 Positions NED (m); altitude is up, so z_ned = -altitude. Yaw is the NED heading (rad). Time t_s = 0 is the start
 of tracking. The paper's ascending spiral maps its x, y to north, east and its z (up) to -z_ned.
+
+`sample_tuple(t_s)` gives the same values as Python floats, (position, velocity, acceleration, yaw, yaw rate,
+yaw acceleration) with 3-tuples, for the control tick (scalar math: numpy's per-call cost dominates on 3-vectors).
 """
 from __future__ import annotations
 
@@ -13,10 +16,21 @@ import numpy as np
 from .control.types import Reference
 
 
+Sample = tuple  # ((n, e, d) m, (n, e, d) m/s, (n, e, d) m/s^2, yaw rad, yaw rate rad/s, yaw acceleration rad/s^2)
+
+
 class Trajectory(Protocol):
     duration_s: float | None
 
     def sample(self, t_s: float) -> Reference: ...
+
+    def sample_tuple(self, t_s: float) -> Sample: ...
+
+
+def reference(sample: Sample) -> Reference:
+    """A `sample_tuple` as a Reference (numpy vectors)."""
+    p, v, a, yaw, yaw_rate, yaw_acc = sample
+    return Reference(np.array(p), np.array(v), np.array(a), yaw, yaw_rate, yaw_acc)
 
 
 class _Yaw:
@@ -24,8 +38,10 @@ class _Yaw:
 
     def __init__(self, mode: str, offset_rad: float, amplitude_rad: float, omega_rad_s: float) -> None:
         self.mode, self.offset, self.amp, self.omega = mode, offset_rad, amplitude_rad, omega_rad_s
+        self.needs_path = mode == "along_path"      # reads velocity, acceleration and jerk
 
-    def sample(self, t_s: float, vel: np.ndarray, acc: np.ndarray, jerk: np.ndarray) -> tuple[float, float, float]:
+    def sample(self, t_s: float, vel, acc, jerk) -> tuple[float, float, float]:
+        """(yaw, yaw rate, yaw acceleration); vel, acc, jerk (NED, any sequence) are read only along the path."""
         if self.mode == "oscillate":
             w = self.omega
             return (self.offset + self.amp * math.sin(w * t_s), self.amp * w * math.cos(w * t_s),
@@ -51,21 +67,25 @@ class Spiral:
     def __init__(self, center_ned_m, radius_m: float, omega_rad_s: float, altitude_m: float,
                  climb_rate_m_s: float = 0.0, radius_rate_m_s: float = 0.0, yaw: _Yaw | None = None,
                  duration_s: float | None = None) -> None:
-        self.c = np.asarray(center_ned_m, dtype=float)
+        self.c = tuple(np.asarray(center_ned_m, dtype=float).tolist())
         self.r0, self.rd, self.w = radius_m, radius_rate_m_s, omega_rad_s
         self.h0, self.climb = altitude_m, climb_rate_m_s
         self.yaw = yaw or _Yaw("fixed", 0.0, 0.0, 0.0)
         self.duration_s = duration_s
 
     def sample(self, t_s: float) -> Reference:
+        return reference(self.sample_tuple(t_s))
+
+    def sample_tuple(self, t_s: float) -> Sample:
         w, r, rd = self.w, self.r0 + self.rd * t_s, self.rd
         c, s = math.cos(w * t_s), math.sin(w * t_s)
-        pos = np.array([self.c[0] + r * c, self.c[1] + r * s, -(self.h0 + self.climb * t_s)])
-        vel = np.array([rd * c - r * w * s, rd * s + r * w * c, -self.climb])
-        acc = np.array([-2 * rd * w * s - r * w * w * c, 2 * rd * w * c - r * w * w * s, 0.0])
-        jerk = np.array([-3 * rd * w * w * c + r * w ** 3 * s, -3 * rd * w * w * s - r * w ** 3 * c, 0.0])
-        yaw, yaw_rate, yaw_acc = self.yaw.sample(t_s, vel, acc, jerk)
-        return Reference(pos, vel, acc, yaw, yaw_rate, yaw_acc)
+        c0, c1 = self.c[0], self.c[1]
+        pos = (c0 + r * c, c1 + r * s, -(self.h0 + self.climb * t_s))
+        vel = (rd * c - r * w * s, rd * s + r * w * c, -self.climb)
+        acc = (-2 * rd * w * s - r * w * w * c, 2 * rd * w * c - r * w * w * s, 0.0)
+        jerk = ((-3 * rd * w * w * c + r * w ** 3 * s, -3 * rd * w * w * s - r * w ** 3 * c, 0.0)
+                if self.yaw.needs_path else None)
+        return (pos, vel, acc) + self.yaw.sample(t_s, vel, acc, jerk)
 
 
 class Lemniscate:
@@ -73,21 +93,24 @@ class Lemniscate:
 
     def __init__(self, center_ned_m, half_width_m: float, omega_rad_s: float, altitude_m: float,
                  yaw: _Yaw | None = None, duration_s: float | None = None) -> None:
-        self.c = np.asarray(center_ned_m, dtype=float)
+        self.c = tuple(np.asarray(center_ned_m, dtype=float).tolist())
         self.a, self.w, self.h0 = half_width_m, omega_rad_s, altitude_m
         self.yaw = yaw or _Yaw("fixed", 0.0, 0.0, 0.0)
         self.duration_s = duration_s
 
     def sample(self, t_s: float) -> Reference:
+        return reference(self.sample_tuple(t_s))
+
+    def sample_tuple(self, t_s: float) -> Sample:
         a, w = self.a, self.w
         s1, c1 = math.sin(w * t_s), math.cos(w * t_s)
         s2, c2 = math.sin(2 * w * t_s), math.cos(2 * w * t_s)
-        pos = np.array([self.c[0] + a * s1, self.c[1] + 0.5 * a * s2, -self.h0])
-        vel = np.array([a * w * c1, a * w * c2, 0.0])
-        acc = np.array([-a * w * w * s1, -2 * a * w * w * s2, 0.0])
-        jerk = np.array([-a * w ** 3 * c1, -4 * a * w ** 3 * c2, 0.0])
-        yaw, yaw_rate, yaw_acc = self.yaw.sample(t_s, vel, acc, jerk)
-        return Reference(pos, vel, acc, yaw, yaw_rate, yaw_acc)
+        c0, c1_ = self.c[0], self.c[1]
+        pos = (c0 + a * s1, c1_ + 0.5 * a * s2, -self.h0)
+        vel = (a * w * c1, a * w * c2, 0.0)
+        acc = (-a * w * w * s1, -2 * a * w * w * s2, 0.0)
+        jerk = (-a * w ** 3 * c1, -4 * a * w ** 3 * c2, 0.0) if self.yaw.needs_path else None
+        return (pos, vel, acc) + self.yaw.sample(t_s, vel, acc, jerk)
 
 
 class Hover:
@@ -99,7 +122,10 @@ class Hover:
         self.duration_s = duration_s
 
     def sample(self, t_s: float) -> Reference:
-        return Reference(self.p.copy(), np.zeros(3), np.zeros(3), self.yaw_rad, 0.0, 0.0)
+        return reference(self.sample_tuple(t_s))
+
+    def sample_tuple(self, t_s: float) -> Sample:
+        return tuple(self.p.tolist()), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), self.yaw_rad, 0.0, 0.0
 
 
 def min_jerk(tau: float) -> tuple[float, float, float]:
@@ -119,24 +145,31 @@ class Waypoints:
             raise ValueError("waypoints_ned_m: need at least one [north, east, down] waypoint")
         self.pts, self.yaw_rad, self.hold_s = pts, yaw_rad, hold_s
         self.legs = []  # (t_start, duration, p0, p1)
+        self._legs = []  # the same as floats: (t_start, duration, p0, p1 - p0)
         t = 0.0
         for p0, p1 in zip(pts[:-1], pts[1:]):
             length = float(np.linalg.norm(p1 - p0))
             dur = max(length / leg_speed_m_s, 1e-3)
             self.legs.append((t, dur, p0, p1))
+            self._legs.append((t, dur, tuple(p0.tolist()), tuple((p1 - p0).tolist())))
             t += dur + hold_s
         self.duration_s = t
+        self._end = tuple(pts[-1].tolist())
 
     def sample(self, t_s: float) -> Reference:
-        zero = np.zeros(3)
-        for t0, dur, p0, p1 in self.legs:
+        return reference(self.sample_tuple(t_s))
+
+    def sample_tuple(self, t_s: float) -> Sample:
+        zero = (0.0, 0.0, 0.0)
+        for t0, dur, p0, d in self._legs:
             if t_s < t0:
-                return Reference(p0.copy(), zero.copy(), zero.copy(), self.yaw_rad)
+                return p0, zero, zero, self.yaw_rad, 0.0, 0.0
             if t_s <= t0 + dur:
                 s, sd, sdd = min_jerk((t_s - t0) / dur)
-                d = p1 - p0
-                return Reference(p0 + s * d, sd / dur * d, sdd / (dur * dur) * d, self.yaw_rad)
-        return Reference(self.pts[-1].copy(), zero.copy(), zero.copy(), self.yaw_rad)
+                kv, ka = sd / dur, sdd / (dur * dur)
+                return ((p0[0] + s * d[0], p0[1] + s * d[1], p0[2] + s * d[2]), (kv * d[0], kv * d[1], kv * d[2]),
+                        (ka * d[0], ka * d[1], ka * d[2]), self.yaw_rad, 0.0, 0.0)
+        return self._end, zero, zero, self.yaw_rad, 0.0, 0.0
 
     @property
     def peak_acceleration_m_s2(self) -> float:

@@ -60,3 +60,7 @@ class ControlOutput:
     q_d = property(lambda self: np.array(self._q_d, dtype=float))
     attitude_sp = property(lambda self: np.array(self._attitude_sp, dtype=float))
     torque_frd_n_m = property(lambda self: np.array(self._torque, dtype=float))
+    # the same values as tuples of floats, read-only (the flight's per-tick log and setpoint: no array round trip)
+    u_tuple = property(lambda self: tuple(self._u))
+    d_hat_tuple = property(lambda self: tuple(self._d_hat))
+    attitude_sp_tuple = property(lambda self: tuple(self._attitude_sp))

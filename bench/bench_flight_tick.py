@@ -1,0 +1,169 @@
+"""The offboard program's own per-tick work around the controller, in-process (prints, writes JSON).
+
+A `FlightRunner` for the paper's spiral mission (SMC+DO, attitude output, 250 Hz) is fed a synthetic telemetry
+stream with the mock's message mix (per 4 ms state sample: ATTITUDE_QUATERNION, ODOMETRY, LOCAL_POSITION_NED;
+ATTITUDE at 100 Hz, GLOBAL_POSITION_INT at 50 Hz, DEBUG_VECT DIST_F / DIST_T at 10 Hz) in the tracking phase,
+through `_on_message` as the link delivers them: state assembly, checks, reference, controller, setpoint, log row.
+The link's send is replaced by a counter (no packing, no socket: that is the link layer's cost), the log is
+written to a temporary file. Reports CPU us per tick in total, in the controller (`controller.update`), and
+outside both (the part this bench is about). No sockets, no mock process; numbers depend on the machine.
+
+    python bench/bench_flight_tick.py [--ticks 7500] [--repeats 5]
+
+Writes bench/results_flight_tick.json. Never gated in CI.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+from pymavlink.dialects.v20 import common as mavlink
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from offboard.commands.fly import prepare  # noqa: E402
+from offboard.flight import FlightRunner  # noqa: E402
+from offboard.flight_core import TRACK, FlightCore  # noqa: E402
+from offboard.flightlog import FlightLog, read_log  # noqa: E402
+from offboard.link.autopilots import detect  # noqa: E402
+from offboard.settings import load_mission  # noqa: E402
+
+RATE_HZ = 250.0
+
+
+def _mission(tmp: Path) -> Path:
+    doc = {"vehicle": str(ROOT / "configs" / "vehicles" / "x500.yaml"),
+           "controller": str(ROOT / "configs" / "controllers" / "paper_smc.yaml"),
+           "law": "smc_do", "output": "attitude", "loop_rate_hz": RATE_HZ, "duration_s": 30.0,
+           "connect": "udpout://127.0.0.1:9", "autopilot": "px4", "log_path": str(tmp / "tick.csv"),
+           "trajectory": yaml.safe_load((ROOT / "configs" / "trajectories" / "paper_spiral.yaml").read_text())}
+    p = tmp / "mission.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    return p
+
+
+def _msg(m, src=(1, 1)):
+    """A message as the link delivers it (header with the autopilot's system and component)."""
+    m._header.srcSystem, m._header.srcComponent = src
+    return m
+
+
+def telemetry(ticks: int, traj) -> list[list]:
+    """Per tick the messages of one 4 ms period, the vehicle near the reference with a small tilt."""
+    out = []
+    for k in range(ticks):
+        t_ms = 4 * (k + 1)
+        t = t_ms * 1e-3
+        ref = traj.sample(t)
+        x, y, z = (ref.position_ned_m + 0.01 * math.sin(7.0 * t)).tolist()
+        vx, vy, vz = ref.velocity_ned_m_s.tolist()
+        roll, pitch, yaw = 0.05 * math.sin(3.0 * t), 0.04 * math.cos(2.0 * t), ref.yaw_rad
+        cr, sr, cp, sp, cy, sy = (math.cos(roll / 2), math.sin(roll / 2), math.cos(pitch / 2), math.sin(pitch / 2),
+                                  math.cos(yaw / 2), math.sin(yaw / 2))
+        q = [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+             cr * cp * sy - sr * sp * cy]
+        rates = (0.15 * math.cos(3.0 * t), -0.08 * math.sin(2.0 * t), ref.yaw_rate_rad_s)
+        msgs = [_msg(mavlink.MAVLink_attitude_quaternion_message(t_ms, *q, *rates, [0.0] * 4)),
+                _msg(mavlink.MAVLink_odometry_message(t_ms * 1000, 1, 8, x, y, z, q, vx, vy, vz, *rates,
+                                                      [math.nan] * 21, [math.nan] * 21, 0, 0, 0)),
+                _msg(mavlink.MAVLink_local_position_ned_message(t_ms, x, y, z, vx, vy, vz))]
+        if t_ms % 10 < 4:
+            msgs.append(_msg(mavlink.MAVLink_attitude_message(t_ms, roll, pitch, yaw, *rates)))
+        if t_ms % 20 < 4:
+            msgs.append(_msg(mavlink.MAVLink_global_position_int_message(t_ms, 0, 0, 0, 0, 0, 0, 0, 0)))
+        if t_ms % 100 < 4:
+            msgs.append(_msg(mavlink.MAVLink_debug_vect_message(b"DIST_F", t_ms * 1000, 0.3, -0.2, 0.1)))
+            msgs.append(_msg(mavlink.MAVLink_debug_vect_message(b"DIST_T", t_ms * 1000, 0.01, 0.0, -0.01)))
+        out.append(msgs)
+    return out
+
+
+def make_runner(tmp: Path):
+    """A FlightRunner in the tracking phase, its link's send a counter; (runner, trajectory)."""
+    mission = load_mission(_mission(tmp))
+    ctrl, traj, hover = prepare(mission)
+    runner = FlightRunner(mission, ctrl, traj, mission.file.connect, mission.file.log_path, hover,
+                          say=lambda s: None, install_signals=False)
+    stats = runner.link.stats
+
+    def send(msg) -> bool:
+        stats.tx_messages += 1
+        return True
+
+    runner.link.send = send
+    hb = _msg(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0, 3))
+    runner.autopilot = detect(hb)
+    runner.target = (1, 1)
+    runner.core = core = FlightCore(mission, ctrl, runner.plan, runner.autopilot, runner.target, hover)
+    runner.log = FlightLog(mission.file.log_path)
+    runner.plan.start_takeoff((0.0, 0.0, 0.0), 0.0)
+    core.enter(TRACK, 0.0)
+    return runner, traj
+
+
+def run_once(tmp: Path, ticks: int, stream=None, check: bool = True) -> dict:
+    runner, traj = make_runner(tmp)
+    stream = stream if stream is not None else telemetry(ticks, traj)
+    ctrl = runner.controller
+    update = ctrl.update
+    ctrl_ns = [0]
+
+    def timed_update(t_s, state, ref):
+        t0 = time.perf_counter_ns()
+        out = update(t_s, state, ref)
+        ctrl_ns[0] += time.perf_counter_ns() - t0
+        return out
+
+    ctrl.update = timed_update
+    on_message = runner._on_message
+    clock = time.process_time_ns
+    t0 = clock()
+    for msgs in stream:
+        for m in msgs:
+            on_message(m, 0)
+    total_ns = clock() - t0
+    runner.log.close()
+    n = runner.ticks
+    if check:
+        cols, _, cut = read_log(runner.log_path)
+        if n != len(stream) or cut or len(cols["t_s"]) != n:
+            raise SystemExit(f"bench: {n} ticks for {len(stream)} samples, {len(cols['t_s'])} log rows, {cut} cut")
+    return {"ticks": n, "total_us_per_tick": total_ns / n / 1e3, "controller_us_per_tick": ctrl_ns[0] / n / 1e3,
+            "outside_controller_us_per_tick": (total_ns - ctrl_ns[0]) / n / 1e3}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ticks", type=int, default=7500, help="state samples per run (default 7500 = 30 s)")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--json", default=str(ROOT / "bench" / "results_flight_tick.json"))
+    args = ap.parse_args()
+    runs = []
+    with tempfile.TemporaryDirectory(prefix="bench-tick-") as tmp:
+        for i in range(args.repeats + 1):          # the first run warms up (imports, numba caches)
+            r = run_once(Path(tmp), args.ticks)
+            if i:
+                runs.append(r)
+                print(f"run {i}: {r['total_us_per_tick']:.1f} us/tick total, controller "
+                      f"{r['controller_us_per_tick']:.1f}, outside it {r['outside_controller_us_per_tick']:.1f} "
+                      f"(load {os.getloadavg()[0]:.2f})", flush=True)
+    med = {k: sorted(r[k] for r in runs)[len(runs) // 2] for k in runs[0] if k.endswith("per_tick")}
+    print("median: " + ", ".join(f"{k} {v:.1f}" for k, v in med.items()))
+    doc = {"runs": runs, "median": med, "ticks": args.ticks,
+           "machine": f"{platform.machine()} {os.cpu_count()} cores, Python {platform.python_version()}"}
+    Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+    print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
