@@ -17,14 +17,15 @@ import numpy as np
 from offboard.frames import GRAVITY_M_S2
 from offboard.settings import VehicleSettings
 
+from .control import MIN_YAW_MARGIN, PITCH_MIX, ROLL_MIX, THRUST_MIX, YAW_MIX
 from .dynamics import _lag_factor
 
-_MIN_YAW_MARGIN = 0.15   # as control._MIN_YAW_MARGIN (PX4: some yaw response at full thrust)
-# normalized quad-X mixing rows (control._ROLL, _PITCH, _YAW, _THRUST), PX4 motor order, as (4, 1) columns
-_ROLL = np.array([-0.5, 0.5, 0.5, -0.5])[:, None]
-_PITCH = np.array([0.5, -0.5, 0.5, -0.5])[:, None]
-_YAW = np.array([0.5, 0.5, -0.5, -0.5])[:, None]
-_THRUST = np.array([1.0, 1.0, 1.0, 1.0])[:, None]
+_MIN_YAW_MARGIN = MIN_YAW_MARGIN   # PX4: some yaw response at full thrust
+# normalized quad-X mixing rows of control.Mixer, PX4 motor order, as (4, 1) columns
+_ROLL = np.array(ROLL_MIX)[:, None]
+_PITCH = np.array(PITCH_MIX)[:, None]
+_YAW = np.array(YAW_MIX)[:, None]
+_THRUST = np.array(THRUST_MIX)[:, None]
 
 # R entries (row-major) as C + K (q_a q_b + S q_c q_d), indices into the 16 products q_i q_j (w, x, y, z = 0..3):
 # r00 = 1 - 2 (yy + zz), r01 = 2 (xy - wz), r02 = 2 (xz + wy), r10 = 2 (xy + wz), r11 = 1 - 2 (xx + zz), ...

@@ -140,7 +140,7 @@ class AttitudeController:
     def __init__(self, settings: InnerLoopSettings) -> None:
         self.settings = settings
         kx, ky, kz = (float(v) for v in settings.attitude_p)
-        yaw_weight = _clip(float(settings.yaw_weight), 0.0, 1.0)
+        yaw_weight = min(max(float(settings.yaw_weight), 0.0), 1.0)
         if yaw_weight > 1e-4:
             kz /= yaw_weight   # compensate the yaw-weight rescaling of the error (as PX4)
         p = np.zeros(ATT_NP)
@@ -279,11 +279,11 @@ class RateController:
 
 # Normalized quad-X mixing: motor command u_i (0..1) per unit of normalized thrust (t * 4 Tmax newtons) and of
 # normalized torque (tau / vehicle.max_torque_frd_n_m). PX4 order: 1 FR CCW, 2 RL CCW, 3 FL CW, 4 RR CW.
-_ROLL = (-0.5, 0.5, 0.5, -0.5)
-_PITCH = (0.5, -0.5, 0.5, -0.5)
-_YAW = (0.5, 0.5, -0.5, -0.5)
-_THRUST = (1.0, 1.0, 1.0, 1.0)
-_MIN_YAW_MARGIN = 0.15   # PX4: allow some yaw response at full thrust
+ROLL_MIX = (-0.5, 0.5, 0.5, -0.5)
+PITCH_MIX = (0.5, -0.5, 0.5, -0.5)
+YAW_MIX = (0.5, 0.5, -0.5, -0.5)
+THRUST_MIX = (1.0, 1.0, 1.0, 1.0)
+MIN_YAW_MARGIN = 0.15   # PX4: allow some yaw response at full thrust
 
 # Mixer.params slots
 MIX_P_TMAX_N = 0        # max thrust per rotor
@@ -369,15 +369,15 @@ def mix(p: np.ndarray, x: np.ndarray, thrust_n: float, torque_frd_n_m: Vec3f) ->
         for i in range(6):
             x[MIX_X_SAT_POS + i] = 0.0
         return (u1, u2, u3, u4), 4.0 * tmax * t, (tx, ty, tz)
-    u = (t + r * _ROLL[0] + pt * _PITCH[0], t + r * _ROLL[1] + pt * _PITCH[1],
-         t + r * _ROLL[2] + pt * _PITCH[2], t + r * _ROLL[3] + pt * _PITCH[3])
-    u = _desaturate(u, _THRUST, 1.0, True)
-    u = _desaturate(u, _ROLL, 1.0, False)
-    u = _desaturate(u, _PITCH, 1.0, False)
+    u = (t + r * ROLL_MIX[0] + pt * PITCH_MIX[0], t + r * ROLL_MIX[1] + pt * PITCH_MIX[1],
+         t + r * ROLL_MIX[2] + pt * PITCH_MIX[2], t + r * ROLL_MIX[3] + pt * PITCH_MIX[3])
+    u = _desaturate(u, THRUST_MIX, 1.0, True)
+    u = _desaturate(u, ROLL_MIX, 1.0, False)
+    u = _desaturate(u, PITCH_MIX, 1.0, False)
     # yaw on top, with a small margin above full thrust, then thrust reduction only
-    u = _shift(u, y, _YAW)
-    u = _desaturate(u, _YAW, 1.0 + _MIN_YAW_MARGIN, False)
-    u = _desaturate(u, _THRUST, 1.0, True)
+    u = _shift(u, y, YAW_MIX)
+    u = _desaturate(u, YAW_MIX, 1.0 + MIN_YAW_MARGIN, False)
+    u = _desaturate(u, THRUST_MIX, 1.0, True)
     cmd = (_clip_motor(u[0]), _clip_motor(u[1]), _clip_motor(u[2]), _clip_motor(u[3]))
     thrust, tau = allocated(p, cmd)
     eps = 1e-6
