@@ -67,6 +67,7 @@ class Intake:
     def __init__(self, server: "MockAutopilot", parser) -> None:
         self._srv = server
         self._parser = parser
+        self._codec = server._codec              # None with signing (pymavlink checks every packet then)
         self._mav = server._mav
         self._send = server._send
         self._streams = server.streams
@@ -99,15 +100,20 @@ class Intake:
         if peer is None:
             peer = stats.peers[addr] = PeerStats()
         p = self._parser
-        p.buf = bytearray()
-        p.buf_index = 0
-        p.expected_length = 8
-        p.have_prefix_error = False
-        try:
-            msgs = p.parse_buffer(data) or ()
-        except Exception:                        # robust_parsing should prevent this; never let it escape
-            msgs = ()
-        bad = 1 if p.buf_len() > 0 or not msgs else 0     # truncated / unparsable / empty datagram
+        codec = self._codec
+        msgs = codec.parse(data, p) if codec is not None else None     # clean unsigned MAVLink 2: lean codec
+        if msgs is not None:
+            bad = 0
+        else:
+            p.buf = bytearray()
+            p.buf_index = 0
+            p.expected_length = 8
+            p.have_prefix_error = False
+            try:
+                msgs = p.parse_buffer(data) or ()
+            except Exception:                    # robust_parsing should prevent this; never let it escape
+                msgs = ()
+            bad = 1 if p.buf_len() > 0 or not msgs else 0     # truncated / unparsable / empty datagram
         unknown = rejected = 0
         for m in msgs:
             msg_id = m.get_msgId()
@@ -273,7 +279,7 @@ class Intake:
             self._reject(peer, "not accepted in this mode")
         gate = self._srv.gate
         if gate is not None and gate.answer(t_ms):
-            self._srv._wake_up()
+            self._srv._answered()
 
     def _on_set_attitude_target(self, m, peer: PeerStats) -> None:
         if not self._for_us(m.target_system, m.target_component):

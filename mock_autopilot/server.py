@@ -36,6 +36,8 @@ from pathlib import Path
 from pymavlink.dialects.v20 import ardupilotmega as mav_ap
 from pymavlink.dialects.v20 import common as mav
 
+from offboard.link.codec import codec_for
+from offboard.link.transport import tune_datagram_transport
 from offboard.mavsign import Signing, SigningStats
 from offboard.paths import bundled_config
 
@@ -45,12 +47,13 @@ from .faults import FaultCounts, FaultSettings, FaultyLink
 from .intake import (Intake, PeerStats, _peek_answer_ms, _peek_msgid, decode_actuator_control,
                      decode_attitude_target, decode_position_target)
 from .personality import personality
-from .streams import Streams
+from .streams import MSG_LPN, Streams
 
 DEFAULT_VEHICLE = bundled_config("vehicles/x500.yaml")     # ./configs, the checkout, or the installed share
 WALL_TICK_S = 0.002            # real-time mode: wall period of the stepping loop
 LOCKSTEP_MAX_SKIPS = 3         # lockstep under faults: unanswered delivered samples skipped before free-running
 STATUSTEXT_LEN = 50
+MAX_DATAGRAM_BYTES = 1472      # lockstep packetising: at most one Ethernet MTU of MAVLink packets per datagram
 
 
 @dataclass
@@ -91,7 +94,8 @@ class Stats:
     rx_ok: int = 0
     rx_bad: int = 0
     rx_datagrams: int = 0
-    tx: int = 0
+    tx: int = 0                                      # messages sent
+    tx_datagrams: int = 0                            # datagrams they went out in (lockstep: several per datagram)
     setpoints: int = 0
     setpoints_rejected: int = 0
     reject_reasons: dict = field(default_factory=dict)
@@ -168,6 +172,7 @@ class MockAutopilot:
         self._mav.robust_parsing = True
         self._parser = dialect.MAVLink(None, 255, 0)
         self._parser.robust_parsing = True
+        self._codec = codec_for(dialect) if o.signing_key is None else None    # lean codec (unsigned links)
         self.signing: Signing | None = None
         if o.signing_key is not None:
             self.signing = Signing.from_file(o.signing_key, o.signing_link_id, o.allow_unsigned,
@@ -196,12 +201,18 @@ class MockAutopilot:
         self._next_tick_us = 0
         self.streams = Streams(self, self._dt_us)     # stream table + telemetry packing (streams.py)
         self._sample_sent = False
+        self._packetise = bool(o.lockstep)           # lockstep: what a step run emits goes out as one datagram
+        self._batch: list | None = None              # (packed frame, message id, sample_ms) waiting for _flush_tx
+        self._sample_emitted = False                 # a sample went into the open batch
         self._dests: list = []
         if o.remote is not None:
             self._dests.append(tuple(o.remote))
         self._transport: asyncio.DatagramTransport | None = None
         self._task: asyncio.Task | None = None
         self._wake: asyncio.Future | None = None
+        self._fast = False                           # lockstep: the waiting loop lets an answer step at once
+        self._step_now = False                       # an answer came in while _fast: step after its datagram
+        self._awaited = 0                            # samples awaited so far (the waiting loop's grace restarts)
         self.gate = LockstepGate(o.lockstep_grace_s, o.lockstep_idle_speed) if o.lockstep else None
         self.pacer = RealTimePacer(o.speed)
         self._param_queue: list = []
@@ -227,6 +238,7 @@ class MockAutopilot:
         loop = asyncio.get_running_loop()
         self._transport, _ = await loop.create_datagram_endpoint(lambda: _Protocol(self),
                                                                  local_addr=tuple(self.options.bind))
+        tune_datagram_transport(self._transport)
         sock = self._transport.get_extra_info("socket")
         try:     # bursts (fuzzers, several peers) must not overflow the kernel buffer while physics runs
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 * 1024 * 1024)
@@ -277,7 +289,9 @@ class MockAutopilot:
     async def _run(self) -> None:
         self._stepping = True
         try:
-            self.streams.run()                  # t = 0: first heartbeat, first sample
+            # t = 0: first heartbeat, first sample (one datagram); the others one datagram each, so a peer hears
+            # the HEARTBEAT before (not in one go with) the sample, as it does while the mock waits for it
+            self.streams.run()
             self._flush_outbox()
         finally:
             self._stepping = False
@@ -302,9 +316,12 @@ class MockAutopilot:
         while True:
             if gate.pending_ms is not None:
                 # wait for the answer (forever before the first one), re-announcing ourselves meanwhile; before
-                # the first answer the faults' wall lines are drained by the wall clock (clock.py 10.)
+                # the first answer the faults' wall lines are drained by the wall clock (clock.py 10.). Once
+                # answered, an answer steps the physics at once in the datagram callback (_fast, see _answered):
+                # this loop then only keeps the grace (restarted for each new sample awaited)
                 t_wait = loop.time()
                 t_check = t_wait + gate.grace_s
+                awaited = self._awaited
                 while gate.pending_ms is not None:
                     fut = loop.create_future()
                     self._wake = fut
@@ -312,7 +329,11 @@ class MockAutopilot:
                     if self._wall_used:
                         t_next = min(t_next, loop.time() + max(0.0, self._next_wall_s() - time.monotonic()))
                     handle = loop.call_at(t_next, _set_if_pending, fut)
-                    await fut
+                    self._fast = gate.ever_answered and not self._wall_used
+                    try:
+                        await fut
+                    finally:
+                        self._fast = False
                     handle.cancel()
                     self._wake = None
                     if self._wall_used:
@@ -320,6 +341,10 @@ class MockAutopilot:
                     if gate.pending_ms is None:
                         break
                     now = loop.time()
+                    if self._awaited != awaited:         # stepped on meanwhile: a newer sample is awaited
+                        awaited = self._awaited
+                        t_wait, t_check = now, now + gate.grace_s
+                        continue
                     if now < t_check:
                         continue
                     t_check = now + gate.grace_s
@@ -353,20 +378,35 @@ class MockAutopilot:
                 await asyncio.sleep(0)
 
     def _advance_to(self, target_us: int | None, stop_at_sample: bool = False) -> None:
-        """Step physics until t_us reaches target_us (None: forever) or, if stop_at_sample, a sample went out."""
+        """Step physics until t_us reaches target_us (None: forever) or, if stop_at_sample, a sample went out.
+        Lockstep (packetise): everything a run of steps emits goes out as one datagram (per MTU), flushed at each
+        sample emitted (clock.py 1.); a sample the tx faults drop or delay is not awaited, so stepping goes on."""
         if self._wall_used:
             self._unfreeze()
         self._stepping = True
+        self._sample_sent = False
         try:
-            self._step_to(target_us, stop_at_sample)
+            if not self._packetise:
+                self._step_to(target_us, stop_at_sample)
+                return
+            while True:
+                self._batch = []
+                try:
+                    at_target = self._step_to(target_us, stop_at_sample)
+                finally:
+                    self._flush_tx()
+                if at_target or not stop_at_sample or self._sample_sent:
+                    return
         finally:
             self._stepping = False
 
-    def _step_to(self, target_us: int | None, stop_at_sample: bool) -> None:
+    def _step_to(self, target_us: int | None, stop_at_sample: bool) -> bool:
+        """The physics loop; True if it reached target_us, False if it stopped at a sample (released, or emitted
+        into the open batch)."""
         plant_step = self.plant.step
         streams = self.streams
         dt = self._dt_us
-        self._sample_sent = False
+        self._sample_emitted = False
         while target_us is None or self.t_us + dt <= target_us:
             plant_step()
             t = self.t_us = self.t_us + dt
@@ -379,8 +419,9 @@ class MockAutopilot:
                     self._flush_outbox()
             if t >= streams.next_due_us:
                 streams.run()
-            if stop_at_sample and self._sample_sent:
-                return
+            if stop_at_sample and (self._sample_sent or self._sample_emitted):
+                return False
+        return True
 
     # --- streams (table and packing in streams.py) ---------------------------------------------------------
 
@@ -391,24 +432,81 @@ class MockAutopilot:
     # --- output ---------------------------------------------------------------------------------------------
 
     def _send(self, msg, sample_ms: int | None = None) -> None:
-        """Pack and send to every destination (through the tx faults, if any). sample_ms: this is the
-        LOCAL_POSITION_NED closing the state sample stamped sample_ms (the lockstep gate follows its delivery)."""
+        """Pack and send to every destination (through the tx faults, if any), or into the open batch. sample_ms:
+        this is the LOCAL_POSITION_NED closing the state sample stamped sample_ms (the lockstep gate follows the
+        delivery of its datagram)."""
         m = self._mav
-        buf = msg.pack(m)
+        codec = self._codec
+        buf = codec.pack(msg, m) if codec is not None else None
+        if buf is None:
+            buf = msg.pack(m)
         m.seq = (m.seq + 1) & 0xFF
-        tr = self._transport
-        if tr is None:
+        if self._transport is None:
             return
         self.stats.tx += 1
+        batch = self._batch
+        msg_id = msg._header.msgId              # not msg.id: BATTERY_STATUS has a field called id
+        if batch is not None:
+            batch.append((buf, msg_id, sample_ms))
+            if sample_ms is not None:
+                self._sample_emitted = True
+            return
+        self._send_datagram(buf, msg_id, sample_ms)
+
+    def _open_batch(self) -> bool:
+        """Lockstep: collect what is sent from now on into one datagram (joins an open batch); True if opened."""
+        if self._batch is not None or not self._packetise:
+            return False
+        self._batch = []
+        return True
+
+    def _close_batch(self, opened: bool) -> None:
+        if opened:
+            self._flush_tx()
+
+    def _flush_tx(self) -> None:
+        """Send the open batch as datagrams of whole MAVLink packets, at most MAX_DATAGRAM_BYTES each (one, unless
+        it is long). A datagram holding a LOCAL_POSITION_NED goes on that message's fault stream, any other on its
+        first message's (clock.py 9.)."""
+        batch, self._batch = self._batch, None
+        if not batch:
+            return
+        if len(batch) == 1:
+            buf, msg_id, sample_ms = batch[0]
+            self._send_datagram(buf, msg_id, sample_ms)
+            return
+        start, size = 0, 0
+        for k, item in enumerate(batch):
+            n = len(item[0])
+            if k > start and size + n > MAX_DATAGRAM_BYTES:
+                self._send_part(batch[start:k])
+                start, size = k, 0
+            size += n
+        self._send_part(batch[start:])
+
+    def _send_part(self, part: list) -> None:
+        key = part[0][1]
+        sample_ms = None
+        for _, msg_id, s_ms in part:
+            if msg_id == MSG_LPN:
+                key = MSG_LPN
+            if s_ms is not None:
+                sample_ms = s_ms
+        self._send_datagram(b"".join([p[0] for p in part]), key, sample_ms)
+
+    def _send_datagram(self, buf: bytes, key: int, sample_ms: int | None) -> None:
+        """One datagram to every destination, through the tx faults (fault stream `key`, a message id)."""
+        self.stats.tx_datagrams += 1
         f = self._tx_faults
         if f is None:
+            tr = self._transport
             for addr in self._dests:
                 tr.sendto(buf, addr)
             if sample_ms is not None:
                 self._sample_released(sample_ms)
             return
         hs = self._in_handshake()
-        stream = (msg.id, "wall") if self._wall_send or hs else msg.id
+        stream = (key, "wall") if self._wall_send or hs else key
         for item, copy in f.push(self.t_us, stream, (buf, sample_ms), time.monotonic() if hs else None):
             self._tx_now(item, copy)
         if hs and f.in_flight:
@@ -436,6 +534,7 @@ class MockAutopilot:
         self._sample_sent = True
         if self.gate is not None:
             self.gate.sample_sent(t_ms)
+            self._awaited += 1
 
     def _release_due(self) -> None:
         """Hand on the delayed datagrams (both directions) whose release time (mock time) has come."""
@@ -460,6 +559,15 @@ class MockAutopilot:
     def _wall_pushed(self) -> None:
         """A datagram went into a wall line: the waiting loop must wake up for its release."""
         self._wall_used = True
+        self._wake_up()
+
+    def _answered(self) -> None:
+        """The gate was released by an answer. While the waiting loop allows it (_fast: answered before, no wall
+        line), the physics steps to the next sample right after the answer's datagram is done (_on_datagram): one
+        event-loop turn per lockstep tick instead of three (wake the task, step, yield). Else wake the loop."""
+        if self._fast and not self._stepping:
+            self._step_now = True
+            return
         self._wake_up()
 
     def _wake_up(self) -> None:
@@ -493,24 +601,36 @@ class MockAutopilot:
                     self._next_release_us = f.next_release_us
 
     def _process_rx(self, data: bytes, addr, wall: bool) -> None:
-        """A datagram out of the rx faults; one that entered during the handshake answers on the wall streams."""
-        if not wall or self._wall_send:
-            self.intake.process_datagram(data, addr)
-            return
-        self._wall_send = True
+        """A datagram out of the rx faults; one that entered during the handshake answers on the wall streams.
+        Its replies (COMMAND_ACK, TIMESYNC, PARAM_VALUE, texts) go out at once, each in its own datagram on its
+        own fault stream, also when the rx delay released it in the middle of a step run (not in that run's
+        batch): their fate then depends on how many replies went before, not on how much telemetry did."""
+        batch, self._batch = self._batch, None
         try:
-            self.intake.process_datagram(data, addr)
+            if not wall or self._wall_send:
+                self.intake.process_datagram(data, addr)
+                return
+            self._wall_send = True
+            try:
+                self.intake.process_datagram(data, addr)
+            finally:
+                self._wall_send = False
         finally:
-            self._wall_send = False
+            self._batch = batch
 
     def _resend_pending_sample(self) -> None:
-        """Lockstep wait: send the pending sample again (re-packed: new sequence number and signature)."""
+        """Lockstep wait: send the pending sample again (re-packed: new sequence number and signature), as one
+        datagram."""
         msgs = self.streams.sample_msgs.get(self.gate.pending_ms) if self.gate is not None else None
         if msgs is None:
             self.streams.emit_sample(resend=True)
             return
-        for msg in msgs:
-            self._send(msg)
+        opened = self._open_batch()
+        try:
+            for msg in msgs:
+                self._send(msg)
+        finally:
+            self._close_batch(opened)
 
     def _flush_outbox(self) -> None:
         out = self.commander.outbox
@@ -536,7 +656,14 @@ class MockAutopilot:
         f = self._rx_faults
         if f is None:
             self.intake.process_datagram(data, addr)
-            return
+        else:
+            self._faulty_rx(f, data, addr)
+        if self._step_now:
+            self._step_now = False
+            if self._fast and self.gate.pending_ms is None and not self.gate.free_running:
+                self._advance_to(None, stop_at_sample=True)
+
+    def _faulty_rx(self, f: FaultyLink, data: bytes, addr) -> None:
         try:
             stream = _peek_msgid(data)
             hs = self._in_handshake()
@@ -564,7 +691,7 @@ class MockAutopilot:
             return
         t_ms = _peek_answer_ms(data)
         if t_ms is not None and gate.answer(t_ms):
-            self._wake_up()
+            self._answered()
 
 
 def _set_if_pending(fut: asyncio.Future) -> None:

@@ -88,21 +88,27 @@ class Streams:
         self._cos_lat = math.cos(math.radians(server.options.home_lat_deg))
 
     def run(self) -> None:
-        """Emit every stream that is due at the server's t_us and recompute next_due_us."""
+        """Emit every stream that is due at the server's t_us and recompute next_due_us. The sample goes first: it
+        restarts ATTITUDE_QUATERNION's timer (so that is not sent twice at one instant) and takes ODOMETRY along
+        when that is due (ODOMETRY is never sent on its own while samples stream)."""
         t = self._srv.t_us
-        nxt = 1 << 62
         streams = self.table
+        lpn = streams[MSG_LPN]
+        sampling = lpn[0] > 0
+        if sampling and t >= lpn[1]:
+            due = lpn[1]
+            lpn[1] = due + lpn[0] if due + lpn[0] > t else t + lpn[0]
+            self.emit_sample()
+        nxt = 1 << 62
         for msg_id, st in streams.items():
             interval, due = st
             if interval <= 0:
                 continue
-            if t >= due:
+            if t >= due and not (sampling and msg_id == MSG_ODOM):
                 st[1] = due + interval if due + interval > t else t + interval
                 self.emitters[msg_id]()
             if st[1] < nxt:
                 nxt = st[1]
-        # a sample restarts its members' timers; recompute the minimum after emitters ran
-        nxt = min((st[1] for st in streams.values() if st[0] > 0), default=1 << 62)
         self.next_due_us = nxt
 
     def set_interval(self, msg_id: int, interval_us: float) -> int:
@@ -157,10 +163,24 @@ class Streams:
         self.emit_sample()
 
     def emit_sample(self, resend: bool = False) -> None:
+        """The STATE SAMPLE (clock.py 1.), in one datagram in lockstep; resend: again, not awaited."""
+        srv = self._srv
+        opened = srv._open_batch()
+        try:
+            self._emit_sample(resend)
+        finally:
+            srv._close_batch(opened)
+
+    def _emit_sample(self, resend: bool) -> None:
         t = self._srv.t_us
         st = self.table
         aq = self.emit_attitude_quaternion()
-        odom = self.emit_odometry()
+        od = st[MSG_ODOM]
+        odom = None
+        if resend or (od[0] > 0 and t >= od[1]):           # ODOMETRY at its own rate, in a sample
+            odom = self.emit_odometry()
+            if not resend:
+                od[1] = od[1] + od[0] if od[1] + od[0] > t else t + od[0]
         dyn = self.plant.dynamics
         px, py, pz = dyn.position_tuple
         vx, vy, vz = dyn.velocity_tuple
@@ -171,14 +191,14 @@ class Streams:
         t_ms = t // 1000
         if self._srv.gate is not None:
             sm = self.sample_msgs
-            sm[t_ms] = (aq, odom, lpn)
+            sm[t_ms] = (aq, lpn) if odom is None else (aq, odom, lpn)
             if len(sm) > 256:
                 for k in sorted(sm)[:128]:
                     del sm[k]
         self._send(lpn, sample_ms=t_ms)
-        for m in (MSG_AQ, MSG_ODOM):
-            if st[m][0] > 0:
-                st[m][1] = t + st[m][0]
+        aq_st = st[MSG_AQ]
+        if aq_st[0] > 0:
+            aq_st[1] = t + aq_st[0]
 
     def emit_odometry(self):
         dyn = self.plant.dynamics

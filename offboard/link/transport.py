@@ -13,6 +13,10 @@ autopilot is found (`lock_peer`), only its system id, component id and address a
 is counted in `rx_foreign` and not delivered. With a signing key (`offboard.mavsign.Signing`) everything we send
 is signed and unsigned / badly signed / replayed messages are refused (except the allow-list) and counted.
 Every datagram lands in exactly one outcome counter (`LinkStats.accounted`). Nothing here raises on bad input.
+
+Speed (a lockstep tick is one datagram each way): unsigned hot messages are packed and parsed by the lean codec
+(codec.py: same bytes, same messages, same datagram outcomes as pymavlink; everything else is pymavlink's), and
+the UDP transport reads with a 64 KiB buffer (`tune_datagram_transport`).
 """
 from __future__ import annotations
 
@@ -22,6 +26,8 @@ from dataclasses import asdict, dataclass
 from typing import Callable, Optional
 
 from pymavlink.dialects.v20 import common as mavlink
+
+from .codec import codec_for
 
 MessageHandler = Callable[[object, int], None]   # (message, receive time in perf_counter_ns)
 
@@ -123,6 +129,15 @@ class _Sink:
 
 _BAD_DATA = mavlink.MAVLINK_MSG_ID_BAD_DATA
 _KNOWN_IDS = frozenset(mavlink.mavlink_map)
+RECV_BUFFER_BYTES = 65535           # the largest UDP payload
+
+
+def tune_datagram_transport(transport) -> None:
+    """asyncio's selector datagram transport reads every datagram with recvfrom(256 KiB): a 256 KiB buffer per
+    datagram, above malloc's mmap threshold, so an mmap / munmap pair each time (~15 us, 2.4 us with 64 KiB). A
+    UDP datagram holds at most 65,535 bytes: read with that (transports without `max_size` are left alone)."""
+    if getattr(transport, "max_size", 0) > RECV_BUFFER_BYTES:
+        transport.max_size = RECV_BUFFER_BYTES
 
 
 class MavlinkLink:
@@ -147,6 +162,7 @@ class MavlinkLink:
         self._tx = mavlink.MAVLink(_Sink(), srcSystem=source_system, srcComponent=source_component)
         self._rx = mavlink.MAVLink(_Sink())
         self._rx.robust_parsing = True
+        self._codec = codec_for(mavlink) if signing is None else None     # signed links: pymavlink only
         if signing is not None:
             signing.configure(self._tx, sign_outgoing=True)
             signing.configure(self._rx, sign_outgoing=False)
@@ -180,6 +196,8 @@ class MavlinkLink:
                     lambda: _Protocol(self), local_addr=("0.0.0.0", 0))
             else:
                 self._open_serial()
+            if self._transport is not None:
+                tune_datagram_transport(self._transport)
         except OSError as exc:
             raise LinkError(f"cannot open {ep}: {exc.strerror or exc}") from None
 
@@ -240,7 +258,10 @@ class MavlinkLink:
         """Pack and send one message; False (counted in tx_errors) if there is no peer yet or the send failed."""
         tx = self._tx
         try:
-            buf = msg.pack(tx)
+            codec = self._codec
+            buf = codec.pack(msg, tx) if codec is not None else None
+            if buf is None:
+                buf = msg.pack(tx)
         except Exception:   # a value out of the field's range: a programming error, but never crash the flight
             self.stats.tx_errors += 1
             return False
@@ -278,6 +299,14 @@ class MavlinkLink:
         if self.endpoint.kind == "udpin" and peer is None:
             self._remote = addr              # reply to whoever talks to us until the autopilot is found
         parser = self._rx
+        codec = self._codec
+        msgs = codec.parse(data, parser) if codec is not None else None     # clean unsigned MAVLink 2 only
+        if msgs is not None:
+            self._addr = addr
+            outcome = self._deliver(msgs, t_rx_ns)
+            self._addr = None
+            self._count_outcome(outcome)
+            return
         try:
             msgs = parser.parse_buffer(data)
             bad = len(parser.buf) - parser.buf_index > 0 or not msgs    # a truncated packet left bytes behind
@@ -301,6 +330,10 @@ class MavlinkLink:
         self._addr = addr
         outcome = self._deliver(msgs, t_rx_ns)
         self._addr = None
+        self._count_outcome(outcome)
+
+    def _count_outcome(self, outcome: int) -> None:
+        st = self.stats
         if outcome == 0:
             st.dg_ok += 1
         elif outcome == 1:

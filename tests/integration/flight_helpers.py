@@ -165,7 +165,8 @@ def key_file(tmp_path: Path, name: str, key_hex: str) -> Path:
 
 class LpnRewriter:
     """Relay `mutate` that rewrites the mock's LOCAL_POSITION_NED (re-packed as system 1, component 1) with
-    `change(msg) -> bool` deciding per message (True: it was changed)."""
+    `change(msg) -> bool` deciding per message (True: it was changed). A lockstep datagram holds several packets
+    (clock.py 1.): the others are passed on byte for byte."""
 
     def __init__(self, change) -> None:
         from pymavlink.dialects.v20 import common as mav
@@ -179,14 +180,17 @@ class LpnRewriter:
     def __call__(self, data: bytes) -> bytes:
         p = self.parser
         msgs = p.parse_buffer(data) or []
-        if len(msgs) != 1 or msgs[0].get_type() != "LOCAL_POSITION_NED":
+        if not any(m.get_type() == "LOCAL_POSITION_NED" for m in msgs):
             return data
-        m = msgs[0]
-        if not self.change(m):
-            return data
-        self.changed += 1
-        self.packer.seq = m.get_seq()
-        return m.pack(self.packer)
+        out = []
+        for m in msgs:
+            if m.get_type() == "LOCAL_POSITION_NED" and self.change(m):
+                self.changed += 1
+                self.packer.seq = m.get_seq()
+                out.append(m.pack(self.packer))
+            else:
+                out.append(bytes(m.get_msgbuf()))
+        return b"".join(out)
 
 
 def start_runner(mission, connect: str, signing=None, log_path: str | None = None, say=lambda s: None):

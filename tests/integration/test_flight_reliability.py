@@ -81,7 +81,7 @@ async def test_forged_sender_is_ignored_and_counted(tmp_path):
                                                                  ).pack(m), target)
                     m.seq = (m.seq + 1) & 0xFF
                     sent += 2
-                    await asyncio.sleep(0.002)
+                    await asyncio.sleep(0)          # all of it while tracking (a lockstep flight runs > 10x)
             res = await asyncio.wait_for(task, 30)
         finally:
             forger.close()

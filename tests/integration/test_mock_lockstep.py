@@ -64,6 +64,8 @@ class LockstepPeer:
         if k == 0:
             p.send(p.mav.command_long_encode(1, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                              mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, SAMPLE_US, 0, 0, 0, 0, 0))
+            p.send(p.mav.command_long_encode(1, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,   # ODOMETRY in every sample
+                                             mav.MAVLINK_MSG_ID_ODOMETRY, SAMPLE_US, 0, 0, 0, 0, 0))
             p.send(p.mav.command_long_encode(1, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                              mav.MAVLINK_MSG_ID_DEBUG_VECT, 20000, 0, 0, 0, 0, 0))
         if k == 20:

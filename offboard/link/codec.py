@@ -1,0 +1,230 @@
+"""A lean MAVLink 2 codec for the few messages that flow every lockstep tick, shared by the offboard link and the
+mock autopilot. Everything it does not handle goes to pymavlink unchanged.
+
+Why: pymavlink's generic path costs 8-12 us to pack and 18-32 us to parse one of these messages (header object,
+bytearray concatenations, the `parse_char` state machine, field re-ordering loops); at 250 samples per second and
+1000 physics steps per second of a lockstep run that is most of the link's time.
+
+What it handles: UNSIGNED MAVLink 2 frames (incompat_flags 0) of the message ids in `HOT_IDS` (or the ids a
+`Codec` is made with), none with a char field. Each id's struct format, field order (`orders`, `lengths`),
+crc_extra and message class are TAKEN FROM the pymavlink dialect's generated classes (`mavlink_map`); the small
+per-id pack / unpack functions are generated from those tables when the codec is made. The CRC is fastcrc's
+CRC-16/MCRF4XX (what pymavlink itself uses when fastcrc is installed; a pure-Python fallback otherwise).
+
+- `Codec.pack(msg, mav)`: the exact bytes `msg.pack(mav)` gives (header with mav.seq / srcSystem / srcComponent,
+  MAVLink 2 trailing-zero truncation, CRC), or None when the message is not lean-packable (other id, signing on):
+  the caller then uses pymavlink. Like pymavlink it leaves incrementing `mav.seq` to the caller; unlike it, it does
+  not store the packed header / buffer back into `msg` (nobody reads them on the sending side). A field value out
+  of its type's range raises struct.error, as pymavlink's pack does.
+- `Codec.parse(data, parser)`: the list of messages `parser.parse_buffer(data)` would give for one datagram, or
+  None. The lean path takes a datagram only if ALL of it is a run of complete, unsigned MAVLink 2 frames; a frame
+  of a hot id must have a good CRC (it is decoded here, into the dialect's own message class with every attribute
+  pymavlink's `decode` sets), any other frame is decoded by `parser.decode` (pymavlink, unknown ids included). On
+  anything else (a MAVLink 1 or signed frame, garbage, truncation, a bad CRC, a decode error) it returns None and
+  the caller parses the whole datagram with pymavlink, so what is delivered and how the datagram is counted
+  (ok / bad / unknown / rejected) is exactly what pymavlink alone gives. It never touches the parser's buffer or
+  signing state; a receiver that checks signatures must not use it (an unsigned frame must be refused there).
+"""
+from __future__ import annotations
+
+import struct
+from typing import Optional, Sequence
+
+from pymavlink.dialects.v20 import common as _common
+
+try:
+    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
+except ImportError:                                   # pragma: no cover - fastcrc is a pymavlink extra
+    _mcrf4xx = None
+
+MARKER_V2 = 0xFD
+HEADER_LEN_V2 = 10
+CRC_LEN = 2
+
+HOT_IDS: tuple[int, ...] = (
+    _common.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,        # the state sample (mock -> offboard)
+    _common.MAVLINK_MSG_ID_ODOMETRY,
+    _common.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    _common.MAVLINK_MSG_ID_ATTITUDE,                   # 100 Hz onboard stream
+    _common.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,        # 50 Hz onboard stream
+    _common.MAVLINK_MSG_ID_HEARTBEAT,
+    _common.MAVLINK_MSG_ID_TIMESYNC,                   # latency probes, both ways
+    _common.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,        # the lockstep answers (offboard -> mock)
+    _common.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
+    _common.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET,
+)
+
+
+def _crc_slow(data, crc: int = 0xFFFF) -> int:
+    """CRC-16/MCRF4XX in Python (only without fastcrc)."""
+    for b in bytes(data):
+        tmp = b ^ (crc & 0xFF)
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        crc = (crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)
+    return crc
+
+
+def _crc_py(data, crc: Optional[int] = None) -> int:
+    return _crc_slow(data, 0xFFFF if crc is None else crc)
+
+
+# crc16(data, crc=None) -> CRC-16/MCRF4XX (X.25) of a bytes-like object, continuing from crc (None: from 0xFFFF)
+crc16 = _mcrf4xx if _mcrf4xx is not None else _crc_py
+
+
+class _Spec:
+    """One message id: pymavlink's class and its tables, plus the generated pack / decode functions."""
+
+    __slots__ = ("cls", "lean_cls", "msg_id", "extra", "unpacker", "size", "zeros", "id_bytes", "wire_values",
+                 "build")
+
+    def __init__(self, cls) -> None:
+        self.cls = cls
+        self.msg_id = cls.id
+        self.extra = bytes((cls.crc_extra,))
+        self.unpacker = cls.unpacker
+        self.size = cls.unpacker.size
+        self.zeros = bytes(self.size)
+        self.id_bytes = bytes((cls.id & 0xFF, (cls.id >> 8) & 0xFF, cls.id >> 16))
+        self.lean_cls = _lean_class(cls)
+        self.wire_values, self.build = _generate(cls, self.lean_cls)
+
+
+def _payload(self):
+    return self._msgbuf[6:-2]        # what pymavlink's decode stores (it slices from 6 for MAVLink 2 too)
+
+
+def _lean_class(cls):
+    """A subclass of pymavlink's message class whose per-message constants (the ones `MAVLink_message.__init__`
+    and `decode` set on every instance) are class attributes, so a decoded message only carries its header, frame,
+    CRC and fields. Same name, same methods, isinstance of the pymavlink class."""
+    return type(cls.__name__, (cls,), {
+        "__module__": cls.__module__, "__doc__": cls.__doc__, "_fieldnames": cls.fieldnames, "_type": cls.msgname,
+        "_signed": False, "_link_id": None, "_instances": None, "_instance_field": cls.instance_field,
+        "_instance_offset": cls.instance_offset, "_payload": property(_payload)})
+
+
+def _generate(cls, lean_cls):
+    """From pymavlink's tables: wire_values(msg) -> the flat tuple its struct packs (wire order, arrays expanded,
+    as the class's own pack does), and build(t, header, frame, crc) -> the message `MAVLink.decode` would make
+    from the unpacked tuple t (fields in declaration order, arrays as lists), as a `lean_cls` instance."""
+    wire = cls.ordered_fieldnames
+    lengths = cls.lengths
+    flat = []
+    for name, n in zip(wire, lengths):
+        flat += [f"m.{name}"] if n == 1 else [f"m.{name}[{k}]" for k in range(n)]
+    starts = [sum(lengths[:k]) for k in range(len(lengths))]
+    items = []
+    for i, name in enumerate(cls.fieldnames):
+        order = cls.orders[i]
+        n, tip = lengths[order], starts[order]
+        value = f"t[{tip}]" if n == 1 else "[" + ", ".join(f"t[{tip + k}]" for k in range(n)) + "]"
+        items.append(f"{name!r}: {value}")
+    src = (f"def wire_values(m):\n    return ({', '.join(flat)},)\n"
+           f"def build(t, header, frame, crc):\n"
+           f"    m = _new(_cls)\n"
+           f"    m.__dict__ = {{'_header': header, '_msgbuf': frame, '_crc': crc, {', '.join(items)}}}\n"
+           f"    return m\n")
+    env = {"_new": object.__new__, "_cls": lean_cls}
+    exec(compile(src, f"<codec {cls.msgname}>", "exec"), env)
+    return env["wire_values"], env["build"]
+
+
+def lean_ids(dialect=_common) -> tuple[int, ...]:
+    """Every message id of the dialect the codec can handle (no char fields): for tests."""
+    return tuple(i for i, c in sorted(dialect.mavlink_map.items()) if "char" not in c.fieldtypes)
+
+
+class Codec:
+    """Lean pack / parse of unsigned MAVLink 2 frames of `ids` (default HOT_IDS) of one pymavlink dialect."""
+
+    def __init__(self, dialect=_common, ids: Sequence[int] = HOT_IDS) -> None:
+        self.dialect = dialect
+        self._header_cls = dialect.MAVLink_header
+        self._specs: dict[int, _Spec] = {}
+        for i in ids:
+            cls = dialect.mavlink_map[i]
+            if "char" in cls.fieldtypes:
+                raise ValueError(f"{cls.msgname}: messages with char fields are left to pymavlink")
+            self._specs[i] = _Spec(cls)
+        self.ids = frozenset(self._specs)
+
+    # --- packing ----------------------------------------------------------------------------------------------
+
+    def pack(self, msg, mav) -> Optional[bytes]:
+        """`msg.pack(mav)`'s bytes for a hot message while `mav` does not sign; else None (use pymavlink)."""
+        spec = self._specs.get(msg._header.msgId)
+        if spec is None or mav.signing.sign_outgoing:
+            return None
+        return self.frame(spec, spec.wire_values(msg), mav.seq, mav.srcSystem, mav.srcComponent)
+
+    def pack_values(self, msg_id: int, wire_values: tuple, seq: int, src_system: int,
+                    src_component: int) -> bytes:
+        """An unsigned frame straight from the flat wire-order values (no message object); KeyError if msg_id is
+        not one of this codec's ids."""
+        return self.frame(self._specs[msg_id], wire_values, seq, src_system, src_component)
+
+    @staticmethod
+    def frame(spec: _Spec, values: tuple, seq: int, src_system: int, src_component: int) -> bytes:
+        payload = spec.unpacker.pack(*values)
+        p = payload.rstrip(b"\x00") or payload[:1]          # MAVLink 2 truncation, at least one byte (pymavlink)
+        body = bytes((len(p), 0, 0, seq, src_system, src_component)) + spec.id_bytes + p
+        crc = crc16(spec.extra, crc16(body))
+        return b"\xfd" + body + bytes((crc & 0xFF, crc >> 8))
+
+    # --- parsing ----------------------------------------------------------------------------------------------
+
+    def parse(self, data: bytes, parser) -> Optional[list]:
+        """The messages of one datagram as `parser.parse_buffer(data)` gives them, if the whole datagram is clean
+        unsigned MAVLink 2; None otherwise (parse it with pymavlink then). `parser` decodes the non-hot frames."""
+        n = len(data)
+        if n < HEADER_LEN_V2 + CRC_LEN:
+            return None
+        specs = self._specs
+        header_cls = self._header_cls
+        out = []
+        i = 0
+        while i < n:
+            if data[i] != MARKER_V2 or n - i < HEADER_LEN_V2 + CRC_LEN or data[i + 2]:
+                return None                              # MAVLink 1, garbage, a short tail, signed / unknown flags
+            plen = data[i + 1]
+            end = i + HEADER_LEN_V2 + plen + CRC_LEN
+            if end > n:
+                return None                              # truncated
+            msg_id = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+            spec = specs.get(msg_id)
+            if spec is None:
+                try:
+                    m = parser.decode(bytearray(data[i:end]))
+                except Exception:
+                    return None
+                out.append(m)
+                i = end
+                continue
+            crc = data[end - 2] | (data[end - 1] << 8)
+            if crc16(spec.extra, crc16(data[i + 1:end - 2])) != crc:
+                return None                              # bad CRC: pymavlink says BAD_DATA
+            start = i + HEADER_LEN_V2
+            size = spec.size
+            if plen >= size:
+                t = spec.unpacker.unpack_from(data, start)
+            else:                                        # trailing zeros were truncated by the sender
+                t = spec.unpacker.unpack(data[start:start + plen] + spec.zeros[plen:])
+            header = header_cls(msg_id, 0, data[i + 3], plen, data[i + 4], data[i + 5], data[i + 6])
+            out.append(spec.build(t, header, data[i:end], crc))
+            i = end
+        return out
+
+
+_DEFAULT: dict[object, Codec] = {}
+
+
+def codec_for(dialect=_common) -> Codec:
+    """The shared default codec (HOT_IDS) of a dialect."""
+    c = _DEFAULT.get(dialect)
+    if c is None:
+        c = _DEFAULT[dialect] = Codec(dialect)
+    return c
+
+
+__all__ = ["Codec", "HOT_IDS", "codec_for", "crc16", "lean_ids"]
