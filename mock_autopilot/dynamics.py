@@ -242,13 +242,13 @@ class QuadrotorDynamics:
         self.vehicle = vehicle
         p = np.zeros(N_P)
         p[P_MASS_KG] = vehicle.mass_kg
-        p[P_INERTIA_KG_M2:P_INERTIA_KG_M2 + 3] = [float(v) for v in vehicle.inertia_kg_m2]
+        p[P_INERTIA_KG_M2:P_INERTIA_KG_M2 + 3] = float3(vehicle.inertia_kg_m2)
         p[P_ROTOR_X_M] = vehicle.rotor_x_m
         p[P_ROTOR_Y_M] = vehicle.rotor_y_m
         p[P_YAW_MOMENT_M] = vehicle.yaw_moment_per_thrust_m
         p[P_TMAX_N] = vehicle.max_thrust_per_rotor_n
-        p[P_DRAG_N_S_M:P_DRAG_N_S_M + 3] = [float(v) for v in vehicle.drag_n_s_m]
-        p[P_ANGULAR_DRAG_N_M_S:P_ANGULAR_DRAG_N_M_S + 3] = [float(v) for v in vehicle.angular_drag_n_m_s]
+        p[P_DRAG_N_S_M:P_DRAG_N_S_M + 3] = float3(vehicle.drag_n_s_m)
+        p[P_ANGULAR_DRAG_N_M_S:P_ANGULAR_DRAG_N_M_S + 3] = float3(vehicle.angular_drag_n_m_s)
         p[P_TAU_UP_S] = vehicle.motor_time_constant_up_s
         p[P_TAU_DOWN_S] = vehicle.motor_time_constant_down_s
         p[P_GROUND_Z_NED_M] = ground_z_ned_m

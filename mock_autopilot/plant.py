@@ -127,7 +127,10 @@ def _yaw_of(q: Sequence[float]) -> float:
 
 
 class Plant:
-    """Simulated quadrotor with PX4-like attitude/rate/position loops and mixer."""
+    """Simulated quadrotor with PX4-like attitude/rate/position loops and mixer.
+
+    The model objects (`dynamics`, the controllers, `mixer`, `disturbances`) are bound to the compiled step at
+    construction: drive them through their methods, do not replace them."""
 
     MODES = ("off", "attitude", "rates", "torque", "position")
 
@@ -155,6 +158,8 @@ class Plant:
                              self.position_controller.params, self.position_controller.x, inputs.params,
                              inputs.dryden_x, inputs.noise)
         self.set_motors_off()
+        # load (the first time: compile) the step kernel now, on throwaway copies, so the first step does not stall
+        plant_step(*(a.copy() if isinstance(a, np.ndarray) else a for a in self._step_args))
 
     # --- setpoints -------------------------------------------------------------------------------------------------
 
