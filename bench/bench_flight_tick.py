@@ -6,7 +6,10 @@ ATTITUDE at 100 Hz, GLOBAL_POSITION_INT at 50 Hz, DEBUG_VECT DIST_F / DIST_T at 
 through `_on_message` as the link delivers them: state assembly, checks, reference, controller, setpoint, log row.
 The link's send is replaced by a counter (no packing, no socket: that is the link layer's cost), the log is
 written to a temporary file. Reports CPU us per tick in total, in the controller (`controller.update`), and
-outside both (the part this bench is about). No sockets, no mock process; numbers depend on the machine.
+outside both (the part this bench is about); and the median per tick, outside the controller, before the setpoint
+is sent (first state message -> send: on the lockstep loop's critical path) and after it (the log row: done while
+the autopilot steps). No sockets, no mock process; a hot loop (in a real loop each tick starts with cold caches
+and takes longer); numbers depend on the machine.
 
     python bench/bench_flight_tick.py [--ticks 7500] [--repeats 5]
 
@@ -115,20 +118,37 @@ def run_once(tmp: Path, ticks: int, stream=None, check: bool = True) -> dict:
     stream = stream if stream is not None else telemetry(ticks, traj)
     ctrl = runner.controller
     update = ctrl.update
+    wall = time.perf_counter_ns
     ctrl_ns = [0]
+    t_send = [0]
 
     def timed_update(t_s, state, ref):
-        t0 = time.perf_counter_ns()
+        t0 = wall()
         out = update(t_s, state, ref)
-        ctrl_ns[0] += time.perf_counter_ns() - t0
+        ctrl_ns[0] += wall() - t0
         return out
 
-    ctrl.update = timed_update
+    stats = runner.link.stats
+
+    def send(msg) -> bool:
+        t_send[0] = wall()
+        stats.tx_messages += 1
+        return True
+
+    ctrl.update, runner.link.send = timed_update, send
     on_message = runner._on_message
     clock = time.process_time_ns
+    pre, post = [], []                       # per tick: first message -> setpoint sent -> the sample's last message
     t0 = clock()
     for msgs in stream:
-        for m in msgs:
+        c0 = ctrl_ns[0]
+        w0 = wall()
+        for m in msgs[:3]:                   # ATTITUDE_QUATERNION, ODOMETRY, LOCAL_POSITION_NED (answered)
+            on_message(m, 0)
+        w1 = wall()
+        pre.append(t_send[0] - w0 - (ctrl_ns[0] - c0))
+        post.append(w1 - t_send[0])
+        for m in msgs[3:]:
             on_message(m, 0)
     total_ns = clock() - t0
     runner.log.close()
@@ -137,8 +157,10 @@ def run_once(tmp: Path, ticks: int, stream=None, check: bool = True) -> dict:
         cols, _, cut = read_log(runner.log_path)
         if n != len(stream) or cut or len(cols["t_s"]) != n:
             raise SystemExit(f"bench: {n} ticks for {len(stream)} samples, {len(cols['t_s'])} log rows, {cut} cut")
+    pre.sort(), post.sort()
     return {"ticks": n, "total_us_per_tick": total_ns / n / 1e3, "controller_us_per_tick": ctrl_ns[0] / n / 1e3,
-            "outside_controller_us_per_tick": (total_ns - ctrl_ns[0]) / n / 1e3}
+            "outside_controller_us_per_tick": (total_ns - ctrl_ns[0]) / n / 1e3,
+            "before_send_us_median": pre[n // 2] / 1e3, "after_send_us_median": post[n // 2] / 1e3}
 
 
 def main() -> int:
@@ -154,8 +176,10 @@ def main() -> int:
             if i:
                 runs.append(r)
                 print(f"run {i}: {r['total_us_per_tick']:.1f} us/tick total, controller "
-                      f"{r['controller_us_per_tick']:.1f}, outside it {r['outside_controller_us_per_tick']:.1f} "
-                      f"(load {os.getloadavg()[0]:.2f})", flush=True)
+                      f"{r['controller_us_per_tick']:.1f}, outside it {r['outside_controller_us_per_tick']:.1f}; "
+                      f"median tick outside the controller: {r['before_send_us_median']:.1f} before the setpoint is "
+                      f"sent, {r['after_send_us_median']:.1f} after (log row) (load {os.getloadavg()[0]:.2f})",
+                      flush=True)
     med = {k: sorted(r[k] for r in runs)[len(runs) // 2] for k in runs[0] if k.endswith("per_tick")}
     print("median: " + ", ".join(f"{k} {v:.1f}" for k, v in med.items()))
     doc = {"runs": runs, "median": med, "ticks": args.ticks,

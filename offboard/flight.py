@@ -75,14 +75,21 @@ class FlightResult:
 
 
 class _Track:
-    """Rows of the tracking phase, for the summary metrics (floats and tuples; arrays once at the end)."""
+    """Rows of the tracking phase, for the summary metrics: flat lists of floats (nothing for the garbage
+    collector to scan, flight after flight), arrays once at the end."""
 
     def __init__(self) -> None:
         self.t, self.p, self.r, self.yaw, self.yaw_r, self.d_true, self.d_hat = [], [], [], [], [], [], []
 
-    def add(self, t, p, r, yaw, yaw_r, d_true, d_hat) -> None:
-        self.t.append(t), self.p.append(p), self.r.append(r), self.yaw.append(yaw), self.yaw_r.append(yaw_r)
-        self.d_true.append(d_true), self.d_hat.append(d_hat)
+    def add(self, t: float, p, r, yaw: float, yaw_r: float, d_true, d_hat) -> None:
+        """One row: p, r (3 each), d_true, d_hat (6 each) as sequences of floats."""
+        self.t.append(t)
+        self.p += p
+        self.r += r
+        self.yaw.append(yaw)
+        self.yaw_r.append(yaw_r)
+        self.d_true += d_true
+        self.d_hat += d_hat
 
     def series(self, controller: str, output: str) -> Optional[Series]:
         if not self.t:
@@ -90,9 +97,11 @@ class _Track:
         ch = (0, 1, 2, 3, 4, 5) if output == "torque" else (0, 1, 2)
         if controller != "smc_do":
             ch = ()
-        return Series(controller, output, np.asarray(self.t), np.asarray(self.p), np.asarray(self.r),
-                      np.asarray(self.yaw), np.asarray(self.yaw_r), np.asarray(self.d_true),
-                      np.asarray(self.d_hat), ch)
+        return Series(controller, output, np.asarray(self.t, dtype=float),
+                      np.asarray(self.p, dtype=float).reshape(-1, 3), np.asarray(self.r, dtype=float).reshape(-1, 3),
+                      np.asarray(self.yaw, dtype=float), np.asarray(self.yaw_r, dtype=float),
+                      np.asarray(self.d_true, dtype=float).reshape(-1, 6),
+                      np.asarray(self.d_hat, dtype=float).reshape(-1, 6), ch)
 
 
 class FlightRunner:
@@ -123,6 +132,8 @@ class FlightRunner:
         self._timesync_period = 1.0 / lat.timesync_rate_hz if lat.timesync_rate_hz > 0.0 else None
         self._timesync_next: Optional[float] = None
         self.bad_samples = 0                           # implausible samples (also before the flight began)
+        self._telemetry_timeout_s = self.ms.safety.telemetry_timeout_s
+        self._period_ms = round(1000.0 / self.ms.loop_rate_hz)         # the expected time to the next sample
         self.handover_reason: Optional[str] = None
         self._early: list = []                         # state messages that came before the autopilot's HEARTBEAT
         self.core: Optional[FlightCore] = None
@@ -328,25 +339,28 @@ class FlightRunner:
             self._answer = message
 
     def _on_state(self, st: VehicleState, t_rx_ns: int) -> None:
+        """A complete state sample: check, tick, send the setpoint; then (off the lockstep loop's critical path:
+        the autopilot steps meanwhile) the safety limits, the log row and the phase events."""
         prev = self._last_sample_t
-        if not self._fresh(st.t_s):
+        t_s = st.t_s
+        if not self._fresh(t_s):
             return
         self.last_sample_wall = time.monotonic()
         core = self.core
-        if prev is not None and core is not None and core.phase in STREAMING and \
-                st.t_s - prev > self.ms.safety.telemetry_timeout_s:
-            self._handover(f"telemetry lost: no state sample for {st.t_s - prev:.2f} s of autopilot time (limit "
+        if prev is not None and core is not None and t_s - prev > self._telemetry_timeout_s and \
+                core.phase in STREAMING:
+            self._handover(f"telemetry lost: no state sample for {t_s - prev:.2f} s of autopilot time (limit "
                            f"{self.ms.safety.telemetry_timeout_s:g} s); our setpoints stopped, the vehicle is left "
                            f"to the autopilot's failsafe", EXIT_HANDOVER)
         reason = self.check.check(st)
         if reason is not None:
             self._last_sample_t = None          # let _on_bad_sample take it
-            self._on_bad_sample(st.t_s, reason)
+            self._on_bad_sample(t_s, reason)
             return
         self.last_state = st
-        if self._first_sample is not None and not self._first_sample.done():
-            self._first_sample.set_result(st)
-        core = self.core
+        first = self._first_sample
+        if first is not None and not first.done():
+            first.set_result(st)
         if core is None:
             return
         try:
@@ -356,16 +370,18 @@ class FlightRunner:
             traceback.print_exc()
             self._handover(f"internal error in the control tick: {exc!r}", EXIT_FAILED)
             return
-        if self._timesync_period is not None and res.message is not None and core.phase in STREAMING and (
-                self._timesync_next is None or st.t_s >= self._timesync_next - 1e-9):
+        message = res.message
+        if message is not None and self._timesync_period is not None and (
+                self._timesync_next is None or t_s >= self._timesync_next - 1e-9) and core.phase in STREAMING:
             # a latency probe stamped with this sample's time, sent before the answer (a lockstep autopilot
             # reads it at the same instant of its time as the setpoint)
-            self._timesync_next = st.t_s + self._timesync_period
-            self._outbox.append(mavlink.MAVLink_timesync_message(0, self.latency.request(st.t_s)))
-        self._send_tick(res.message)
-        if res.message is not None and self.latency_ns is not None:
+            self._timesync_next = t_s + self._timesync_period
+            self._outbox.append(mavlink.MAVLink_timesync_message(0, self.latency.request(t_s)))
+        self._send_tick(message)
+        if message is not None and self.latency_ns is not None:
             self.latency_ns.append(time.perf_counter_ns() - t_rx_ns)
         self.ticks += 1
+        res.breach = core.limits(st, res)
         self._log_row(st, res)
         if res.phase_done is not None:
             fut = self._phase_events.get(res.phase_done)
@@ -373,6 +389,7 @@ class FlightRunner:
                 fut.set_result(st)
         if res.breach is not None and core.phase in FLYING:
             self._handover(f"safety limit: {res.breach}", EXIT_HANDOVER, action=self.ms.safety.breach_action)
+        core.prepare((round(t_s * 1000) + self._period_ms) * 1e-3)     # the next sample's reference, now
 
     # --- log ------------------------------------------------------------------------------------------------
 

@@ -33,6 +33,7 @@ FLYING = (TAKEOFF, TRACK, LAND)
 
 EXIT_OK, EXIT_FAILED, EXIT_HANDOVER, EXIT_SIGINT, EXIT_SIGTERM = 0, 1, 3, 130, 143
 ATTITUDE_MATCH_S = 0.05           # attitude sample used with a position sample at most this far apart
+_ATTITUDE_MATCH_MS = ATTITUDE_MATCH_S * 1000
 LANDED_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
 
 
@@ -70,21 +71,24 @@ class StateAssembler:
         """A complete state sample, or None (see `reason`)."""
         self.reason = None
         t_ms = int(time_boot_ms)
-        if abs(t_ms - self._t_att_ms) > ATTITUDE_MATCH_S * 1000 or (self._q is None and self._att_bad is None):
+        t_att = self._t_att_ms
+        if abs(t_ms - t_att) > _ATTITUDE_MATCH_MS:
             return None
         if self._att_bad is not None:
             self.reason = self._att_bad
+            return None
+        q = self._q
+        if q is None:
             return None
         x, y, z = pos_ned
         vx, vy, vz = vel_ned
         if not math.isfinite(x + y + z + vx + vy + vz):
             self.reason = "non-finite position or velocity"
             return None
-        q = self._q
-        if t_ms != self._t_att_ms:
+        if t_ms != t_att:
             # the attitude is from another sample time (lost or late on the way): carry it to this one with the
             # body rates, q (x) [1, w dt / 2], normalized
-            dt = (t_ms - self._t_att_ms) * 1e-3
+            dt = (t_ms - t_att) * 1e-3
             p, qr, r = self._rates
             h = 0.5 * dt
             bw, bx, by, bz = 1.0, p * h, qr * h, r * h
@@ -93,8 +97,8 @@ class StateAssembler:
                   w0 * by - x0 * bz + y0 * bw + z0 * bx, w0 * bz + x0 * by - y0 * bx + z0 * bw)
             n = math.sqrt(qn[0] * qn[0] + qn[1] * qn[1] + qn[2] * qn[2] + qn[3] * qn[3])
             q = (qn[0] / n, qn[1] / n, qn[2] / n, qn[3] / n)
-        return VehicleState(time_boot_ms * 1e-3, np.array((x, y, z), dtype=float),
-                            np.array((vx, vy, vz), dtype=float), np.array(q), np.array(self._rates))
+        return VehicleState(time_boot_ms * 1e-3, np.array(pos_ned, dtype=float), np.array(vel_ned, dtype=float),
+                            np.array(q), np.array(self._rates))
 
 
 class StateCheck:
@@ -132,13 +136,17 @@ class StateCheck:
             dt = st.t_s - gt
             if dt > 0.0:
                 a = s.max_acceleration_m_s2
-                dv = math.sqrt((vx - gv[0]) ** 2 + (vy - gv[1]) ** 2 + (vz - gv[2]) ** 2)
+                gvx, gvy, gvz = gv
+                dx, dy, dz = vx - gvx, vy - gvy, vz - gvz
+                dv = math.sqrt(dx * dx + dy * dy + dz * dz)
                 stop = g_speed if speed < g_speed else 0.0      # a sudden stop (touchdown, impact) is physical
                 if dv > s.velocity_tolerance_m_s + a * dt + stop:
                     return f"velocity jump of {dv:.2f} m/s in {dt:.3f} s"
                 h = 0.5 * dt
-                e = math.sqrt((pos[0] - gp[0] - h * (gv[0] + vx)) ** 2 + (pos[1] - gp[1] - h * (gv[1] + vy)) ** 2
-                              + (pos[2] - gp[2] - h * (gv[2] + vz)) ** 2)
+                ex = pos[0] - gp[0] - h * (gvx + vx)
+                ey = pos[1] - gp[1] - h * (gvy + vy)
+                ez = pos[2] - gp[2] - h * (gvz + vz)
+                e = math.sqrt(ex * ex + ey * ey + ez * ez)
                 if e > s.position_tolerance_m + 0.5 * a * dt * dt:
                     return f"position jump of {e:.2f} m in {dt:.3f} s"
         self.good = (st.t_s, pos, v, speed)
@@ -235,6 +243,7 @@ class FlightPlan:
         self.trajectory = trajectory
         self.duration_s = duration_s
         self.takeoff_settings, self.landing_settings = takeoff, landing
+        self.version = 0                 # counts the changes of plan (home, take-off, landing)
         self.home = np.zeros(3)
         self._takeoff: Optional[Waypoints] = None
         self._landing: Optional[Waypoints] = None
@@ -249,7 +258,8 @@ class FlightPlan:
     @home.setter
     def home(self, position_ned) -> None:
         self._home_ned = np.array(position_ned, dtype=float)
-        self._home = tuple(self._home_ned.tolist())
+        self.home_tuple: tuple = tuple(self._home_ned.tolist())        # the same as floats
+        self.version += 1
 
     def start_takeoff(self, position_ned: np.ndarray, yaw_rad: float) -> None:
         """Arming point = home; legs up to the start altitude, then across to the start."""
@@ -266,6 +276,7 @@ class FlightPlan:
         self._yaw0, self._yaw1 = yaw_rad, start.yaw_rad
         self._dyaw = math.atan2(math.sin(self._yaw1 - self._yaw0), math.cos(self._yaw1 - self._yaw0))
         self.takeoff_s = self._t_up + self._across.duration_s + ts.settle_s
+        self.version += 1
 
     def takeoff_reference(self, t_s: float) -> Reference:
         """Reference t_s after arming; yaw turns from the initial heading to the start's during the climb."""
@@ -286,7 +297,7 @@ class FlightPlan:
     def track_tuple(self, t_s: float) -> Sample:
         """`track_reference` as Python floats: the trajectory moved to the take-off point."""
         (x, y, z), v, a, yaw, yaw_rate, yaw_acc = self.trajectory.sample_tuple(t_s)
-        hx, hy, hz = self._home
+        hx, hy, hz = self.home_tuple
         return (x + hx, y + hy, z + hz), v, a, yaw, yaw_rate, yaw_acc
 
     def start_landing(self, position_ned: np.ndarray, yaw_rad: float) -> None:
@@ -295,6 +306,7 @@ class FlightPlan:
         speed = leg_speed(p0, p1, self.landing_settings.descent_speed_m_s, self.takeoff_settings.max_acceleration_m_s2)
         self._landing = Waypoints([p0, p1], speed, 0.0, yaw_rad)
         self.landing_s = self._landing.duration_s
+        self.version += 1
 
     def landing_reference(self, t_s: float) -> Reference:
         return self._landing.sample(t_s)
@@ -307,10 +319,11 @@ class TickResult:
     reference: Optional[Reference] = None
     out: Optional[ControlOutput] = None
     setpoint: tuple = ()                 # sp columns: q(4), thrust, rates(3), torque(3)
-    breach: Optional[str] = None
+    breach: Optional[str] = None         # set by FlightCore.limits (after the setpoint went out)
     phase_done: Optional[str] = None     # a phase that ended at this tick
     held: bool = False                   # a bad sample: the last good setpoint again
     failed: Optional[str] = None         # bad samples for longer than state_check.hold_s: hand over
+    phase: Optional[str] = None          # the flying phase the reference is of (None: an idle answer)
 
 
 class FlightCore:
@@ -340,9 +353,7 @@ class FlightCore:
         self.bad_reason: Optional[str] = None
         self.bad_samples = 0
         self._att_msg = None                 # the attitude setpoint message, reused tick after tick
-        self._home_src = None
-        self._home: tuple = (0.0, 0.0, 0.0)
-        self._home_z = 0.0
+        self._next: Optional[tuple] = None   # (phase, phase_t0, plan version, tau, reference) made by prepare()
 
     def hold(self, t_s: float, reason: str) -> TickResult:
         """A bad state sample at t_s: the last good setpoint again, stamped t_s (so a lockstep autopilot moves on),
@@ -393,63 +404,97 @@ class FlightCore:
         return msg
 
     def tick(self, state: VehicleState) -> TickResult:
-        """One state sample: phase transitions, the reference, the controller, the setpoint message."""
+        """One state sample: phase transitions, the reference, the controller, the setpoint message. The safety
+        limits are `limits(state, result)`: the runner asks after the setpoint went out (the tick's setpoint is
+        sent either way; a breach then hands over)."""
         res = self._tick(state)
         if res.message is not None:
             self.last_message, self.last_setpoint = res.message, res.setpoint
         self.bad_since = None
         return res
 
+    def limits(self, state: VehicleState, res: TickResult) -> Optional[str]:
+        """The first safety limit the state of a flying tick breaks (check_limits in the tick's phase), or None."""
+        if res.phase is None:
+            return None
+        return check_limits(state, self.plan.home_tuple, self.ms.safety, res.phase)
+
+    def prepare(self, t_next_s: float) -> None:
+        """Compute now the reference of a sample expected at t_next_s (autopilot time): the runner calls this
+        after a tick's setpoint went out, so it is done while the autopilot steps. The tick takes it if the
+        sample comes at exactly that time, in the same phase of the same plan (else it computes its own)."""
+        ph = self.phase
+        self._next = None
+        if ph not in FLYING:
+            return
+        tau = t_next_s - self.phase_t0
+        if (ph == TRACK and tau >= self.ms.duration_s - 1e-9) or (ph == TAKEOFF and tau >= self.plan.takeoff_s):
+            return                                        # a phase change: the tick plans it
+        self._next = (ph, self.phase_t0, self.plan.version, tau, self._phase_reference(ph, tau))
+
+    def _reference(self, ph: str, tau: float) -> Reference:
+        """The reference tau into phase ph: the one prepare() made for it, or computed now."""
+        nxt = self._next
+        if nxt is not None:
+            self._next = None
+            if nxt[3] == tau and nxt[0] == ph and nxt[1] == self.phase_t0 and nxt[2] == self.plan.version:
+                return nxt[4]
+        return self._phase_reference(ph, tau)
+
+    def _phase_reference(self, ph: str, tau: float) -> Reference:
+        plan = self.plan
+        if ph == TRACK:
+            return reference(plan.track_tuple(tau))
+        if ph == TAKEOFF:
+            return reference(plan.takeoff_tuple(tau))
+        return plan.landing_reference(tau)
+
     def _tick(self, state: VehicleState) -> TickResult:
         t = state.t_s
         ph = self.phase
-        if self.plan.home is not self._home_src:         # a new take-off point (set at arming)
-            self._home_src = self.plan.home
-            self._home = tuple(self.plan.home.tolist())
-            self._home_z = self._home[2]
         if ph not in STREAMING:
             # connecting: answer with the idle setpoint (a lockstep autopilot's clock moves only on answers;
             # outside OFFBOARD / GUIDED the autopilot does not fly on it)
             return self.idle_setpoint(state) if ph == CONNECT else TickResult()
-        if ph in (PRESTREAM, TOUCHDOWN):
+        if ph == PRESTREAM or ph == TOUCHDOWN:
             res = self.idle_setpoint(state)
             if ph == PRESTREAM and not self.prestream_done and t - self.prestream_t0 >= self.ms.timeouts.prestream_s:
                 self.prestream_done = True
                 res.phase_done = PRESTREAM
             return res
+        plan = self.plan
         tau = t - self.phase_t0
         done = None
         if ph == TAKEOFF:
-            if tau >= self.plan.takeoff_s:
+            if tau >= plan.takeoff_s:
                 self.enter(TRACK, t)
                 done, ph, tau = TAKEOFF, TRACK, 0.0
             else:
-                ref = reference(self.plan.takeoff_tuple(tau))
+                ref = self._reference(TAKEOFF, tau)
+        home_z = plan.home_tuple[2]
         if ph == TRACK:
             if tau >= self.ms.duration_s - 1e-9:
-                yaw = self.plan.track_reference(self.ms.duration_s).yaw_rad
-                self.plan.start_landing(state.position_ned_m, yaw)
+                yaw = plan.track_reference(self.ms.duration_s).yaw_rad
+                plan.start_landing(state.position_ned_m, yaw)
                 self.enter(LAND, t)
                 done, ph, tau = TRACK, LAND, 0.0
             else:
-                ref = reference(self.plan.track_tuple(tau))
+                ref = self._reference(TRACK, tau)
                 self.t_track = tau
         if ph == LAND:
             self.t_track = math.nan
-            height = self._home_z - float(state.position_ned_m[2])
+            height = home_z - state.position_ned_m.item(2)
             landed = self.landed_state == LANDED_ON_GROUND or (
-                tau >= self.plan.landing_s * 0.5 and height < 0.05 and float(np.linalg.norm(
+                tau >= plan.landing_s * 0.5 and height < 0.05 and float(np.linalg.norm(
                     state.velocity_ned_m_s)) < 0.1)
             if landed and tau > 0.5:
                 self.enter(TOUCHDOWN, t)
                 res = self.idle_setpoint(state)
                 res.phase_done = LAND
                 return res
-            ref = self.plan.landing_reference(tau)
-        res = TickResult(reference=ref, phase_done=done)
-        res.breach = check_limits(state, self._home, self.ms.safety, ph)
-        height = self._home_z - float(state.position_ned_m[2])
-        if height < self.ms.takeoff.liftoff_height_m and ph != TRACK:
+            ref = self._reference(LAND, tau)
+        res = TickResult(None, ref, None, (), None, done, False, None, ph)
+        if ph != TRACK and home_z - state.position_ned_m.item(2) < self.ms.takeoff.liftoff_height_m:
             self.controller.reset()        # observer held at zero near the ground (no ground-reaction learning)
         out = self.controller.update(t, state, ref)
         res.out = out

@@ -148,6 +148,34 @@ def test_core_phases_follow_autopilot_time(core):
     assert res.phase_done == LAND and core.phase == TOUCHDOWN and res.message.thrust == 0.0
 
 
+def test_prepared_reference_is_the_ticks_own(core, monkeypatch):
+    """prepare(t) computes the reference of a sample expected at t: the tick at t uses it (the same values as its
+    own), a sample at another time or after a change of plan computes its own; breaches come from limits()."""
+    core.plan.start_takeoff(np.zeros(3), 0.0)
+    core.enter(TAKEOFF, 0.0)
+    t_track = core.plan.takeoff_s + 0.004
+    core.tick(_state([0, 0, -1.0], t=t_track))                           # -> TRACK at t_track
+    computed = []
+    own = core._phase_reference
+    monkeypatch.setattr(core, "_phase_reference", lambda ph, tau: computed.append(tau) or own(ph, tau))
+    for k in range(4):
+        t = t_track + 0.004 * (k + 1)
+        core.prepare(t if k != 2 else t + 0.001)                          # the third guess is 1 ms off
+        n = len(computed)
+        res = core.tick(_state([0, 0, -1.0], t=t))
+        assert len(computed) == n + (k == 2)                              # recomputed only for the wrong guess
+        ref = own(TRACK, t - core.phase_t0)
+        assert res.reference.position_ned_m.tolist() == ref.position_ned_m.tolist()
+        assert (res.reference.yaw_rad, res.reference.yaw_rate_rad_s) == (ref.yaw_rad, ref.yaw_rate_rad_s)
+        assert res.phase == TRACK and res.breach is None and core.limits(_state([0, 0, -1.0], t=t), res) is None
+    core.prepare(t + 0.004)
+    core.plan.start_takeoff(np.array([1.0, 0.0, 0.0]), 0.0)                 # a new plan: the prepared one is stale
+    res = core.tick(_state([0, 0, -1.0], t=t + 0.004))
+    assert res.reference.position_ned_m[0] == pytest.approx(own(TRACK, t + 0.004 - core.phase_t0).position_ned_m[0])
+    assert res.reference.position_ned_m[0] - ref.position_ned_m[0] == pytest.approx(1.0, abs=0.05)
+    assert "geofence" in core.limits(_state([50.0, 0, -1.0], t=t + 0.008), res)
+
+
 def _row(**kw):
     row = [0.0] * len(COLUMNS)
     for k in ("time_boot_ms", "rx_messages", "rx_bad", "rx_foreign", "rx_rejected", "tx_messages", "tx_errors",
