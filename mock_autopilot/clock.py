@@ -9,10 +9,18 @@ the pacer drops the backlog instead of racing to catch up (simulated time then r
 
 `--lockstep` (LockstepGate), the contract between the mock and an offboard peer:
 
-1. A STATE SAMPLE is three messages sent back to back with the same timestamp T (ms):
-   ATTITUDE_QUATERNION, then ODOMETRY, then LOCAL_POSITION_NED (time_boot_ms = T; ODOMETRY.time_usec = T * 1000).
-   Samples come at the rate the peer set for LOCAL_POSITION_NED with MAV_CMD_SET_MESSAGE_INTERVAL
+1. A STATE SAMPLE is ATTITUDE_QUATERNION, then LOCAL_POSITION_NED, with one timestamp T (ms, time_boot_ms = T),
+   with ODOMETRY (time_usec = T * 1000) between them when ODOMETRY's own stream is due: it streams at its own rate
+   (PX4 onboard: 30 Hz), always inside a sample; a peer that wants it in every sample sets its interval to the
+   sample's. Samples come at the rate the peer set for LOCAL_POSITION_NED with MAV_CMD_SET_MESSAGE_INTERVAL
    (default: PX4's onboard rate, 30 Hz); the interval is rounded to whole physics steps, at least 1 ms.
+   A sample is ONE datagram. The mock packetises as ArduPilot does (UDP datagrams of whole MAVLink packets, at
+   most MAX_DATAGRAM_BYTES, 1472): everything a run of physics steps emits goes out in the datagram that ends the
+   run at a sample, i.e. the streams emitted since the previous sample, then at T the sample, then the other
+   streams due at T. Its own datagram each: a reply to a peer's datagram (COMMAND_ACK, TIMESYNC, PARAM_VALUE,
+   texts), a re-sent sample (one datagram) or HEARTBEAT, and at t = 0 everything but the sample (so a peer
+   hears the first HEARTBEAT apart from the first sample). Real-time mode sends one message per datagram (as
+   PX4 does).
 2. After sending a sample at T the mock does not advance simulated time until some peer answers with a
    setpoint whose timestamp equals T: SET_ATTITUDE_TARGET or SET_POSITION_TARGET_LOCAL_NED with
    time_boot_ms == T, or SET_ACTUATOR_CONTROL_TARGET with time_usec // 1000 == T. The answer is the LAST message
@@ -33,22 +41,24 @@ the pacer drops the backlog instead of racing to catch up (simulated time then r
 
 Lockstep under faults (`--loss/--delay-ms/--jitter-ms/--duplicate/--reorder/--blackout`, faults.py). The link
 acts in simulated time, and the gate follows what is actually delivered:
-6. A sample is AWAITED only when its LOCAL_POSITION_NED leaves the mock's fault layer: a sample emitted at T with
-   a tx delay d goes out, and is awaited, at simulated T + d (the physics runs on meanwhile, so several samples
-   may be in flight); a sample whose LOCAL_POSITION_NED is dropped (loss, blackout) is not awaited at all, and
-   neither is a stale one (released after a newer sample: reorder) or a duplicate copy. Peers must answer each
+6. A sample is AWAITED only when its datagram leaves the mock's fault layer: a sample emitted at T with a tx
+   delay d goes out, and is awaited, at simulated T + d (the physics runs on meanwhile, so several samples may be
+   in flight; the run of steps then also ends at T + d, with a datagram of what it emitted since T); a sample
+   whose datagram is dropped (loss, blackout) is not awaited at all, and neither is a stale one (released after
+   a newer sample: reorder) or a duplicate copy. Peers must answer each
    sample at most once and never a sample older than one they answered (answering stale or duplicate samples
    makes arrival times, and so the run, depend on wall-clock scheduling).
 7. The answer releases the gate when its datagram ARRIVES, even if the rx faults then drop it or delay it
    (then the setpoint acts at arrival + rx delay, or never). A datagram-level peek reads the timestamp of the
    first message for that (before any signature check: it only paces simulated time).
-8. A delivered sample that gets no answer within the grace (e.g. the peer discarded it because its
-   ATTITUDE_QUATERNION was lost) is SKIPPED: the mock goes on in lockstep (stats.lockstep_skipped). After
+8. A delivered sample that gets no answer within the grace (the peer discarded it, e.g. as stale, or its answer
+   does not parse) is SKIPPED: the mock goes on in lockstep (stats.lockstep_skipped). After
    LOCKSTEP_MAX_SKIPS (3) skips in a row it free-runs as in 4 (the peer is gone). Skips cost wall time only;
    whether a sample is answered depends on what the peer received, so the run stays deterministic.
-9. Every fault decision comes from a random stream per (direction, message id), seeded by --fault-seed, so the
-   peer's wall-clock traffic (e.g. its 1 Hz HEARTBEAT) and the mock's start-up re-sends (own streams) do not
-   shift the decisions for samples and setpoints. Same seeds + a peer that only sends in answer to samples ->
+9. Every fault decision comes from a random stream per (direction, stream), seeded by --fault-seed: a datagram's
+   stream is the id of its first message, or LOCAL_POSITION_NED's if it holds one (a sample). So the peer's
+   wall-clock traffic (e.g. its 1 Hz HEARTBEAT), the mock's replies to it and its start-up re-sends (own streams)
+   do not shift the decisions for samples and setpoints. Same seeds + a peer that only sends in answer to samples ->
    identical runs. A blackout drops every datagram that enters it; during one the mock awaits nothing and
    runs through in simulated time, so offboard-loss failsafes fire exactly at COM_OF_LOSS_T.
 10. START-UP HANDSHAKE. Until the first answer arrives, simulated time is frozen at the first awaited sample (3.),

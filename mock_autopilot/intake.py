@@ -15,6 +15,8 @@ Setpoints (accepted in OFFBOARD for PX4, GUIDED / GUIDED_NOGPS for ArduPilot):
   |vel| > 100 m/s, |acc| > 100 m/s^2, torque outside -1..1) are dropped and counted (`stats.setpoints_rejected`).
   In lockstep a setpoint's timestamp answers the state sample it was computed from (clock.py).
 
+Parsing: unsigned datagrams that are clean MAVLink 2 go through the lean codec (offboard/link/codec.py), which
+gives pymavlink's messages; everything else (signing on, MAVLink 1, anything malformed) through pymavlink.
 Malformed, truncated or wrong-CRC datagrams are dropped and counted per peer (`stats`), never raised. Every
 datagram handed to the parser lands in exactly one of stats.dgram_ok / dgram_bad / dgram_unknown (unknown
 message id) / dgram_rejected (signing), so rx_datagrams == those four + fault-dropped + in flight - duplicated.
@@ -363,20 +365,22 @@ def decode_attitude_target(type_mask: int, q, roll_rate: float, pitch_rate: floa
     yaw_rate_given = not (type_mask & 4)
     if type_mask & 64:
         thrust = 0.0
-    if not _finite(thrust) or not 0.0 <= thrust <= 1.0:
+    isfinite = math.isfinite
+    if not isfinite(thrust) or not 0.0 <= thrust <= 1.0:
         return None, "thrust outside 0..1"
-    if use_att:
-        if not _finite(*q):
+    if use_att:                                  # (scalar code: this runs for every lockstep answer)
+        w, x, y, z = q
+        if not (isfinite(w) and isfinite(x) and isfinite(y) and isfinite(z)):
             return None, "non-finite quaternion"
-        n = math.sqrt(sum(v * v for v in q))
+        n = math.sqrt(w * w + x * x + y * y + z * z)
         if abs(n - 1.0) > 0.1:
             return None, "quaternion not normalized"
         ff = None
         if yaw_rate_given:
-            if not _finite(yaw_rate) or abs(yaw_rate) > MAX_RATE_RAD_S:
+            if not isfinite(yaw_rate) or abs(yaw_rate) > MAX_RATE_RAD_S:
                 return None, "body rate out of range"
             ff = (0.0, 0.0, float(yaw_rate))
-        return Setpoint("attitude", thrust=float(thrust), q=tuple(v / n for v in q), rates_ff=ff), None
+        return Setpoint("attitude", thrust=float(thrust), q=(w / n, x / n, y / n, z / n), rates_ff=ff), None
     if use_rates:
         r = (roll_rate, pitch_rate, yaw_rate if yaw_rate_given else 0.0)
         if not _finite(*r) or max(abs(v) for v in r) > MAX_RATE_RAD_S:

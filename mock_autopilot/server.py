@@ -6,7 +6,10 @@ setpoints, parameters, malformed-datagram counting, signing rejections).
 Wire behaviour (PX4 SITL unless `autopilot="ardupilot"`): system id 1, component id 1; binds UDP 14580 and
 sends everything to the remote address (default 127.0.0.1:14540) and to every peer that has sent it a valid
 MAVLink packet. All timestamps are SIMULATED time (see clock.py). Texts (commander outbox, `statustext`) go out
-as STATUSTEXT; longer than 50 characters as MAVLink 2 STATUSTEXT chunks (as PX4).
+as STATUSTEXT; longer than 50 characters as MAVLink 2 STATUSTEXT chunks (as PX4). Real time: one message per
+datagram (as PX4). Lockstep: what a run of physics steps emits goes out as one datagram ending with the run's
+sample (ArduPilot-style packetising, clock.py 1.), so a lockstep tick is one datagram each way. Unsigned hot
+messages are packed and parsed by the lean codec (offboard/link/codec.py), everything else by pymavlink.
 
 Signing (`MockOptions.signing_key`, offboard/mavsign.py): everything sent is signed; received packets are
 checked in intake.py. The signing timestamp is persisted next to the key at start and stop.
@@ -115,7 +118,8 @@ class Stats:
 
     def summary(self) -> str:
         out = (f"rx ok {self.rx_ok}, rx bad {self.rx_bad}, setpoints {self.setpoints} "
-               f"(rejected {self.setpoints_rejected}), tx {self.tx}, peers {len(self.peers)}")
+               f"(rejected {self.setpoints_rejected}), tx {self.tx} in {self.tx_datagrams} datagrams, "
+               f"peers {len(self.peers)}")
         out += (f"; datagrams {self.rx_datagrams} (ok {self.dgram_ok}, bad {self.dgram_bad}, unknown id "
                 f"{self.dgram_unknown}, signing-rejected {self.dgram_rejected})")
         if self.signing is not None:
@@ -173,6 +177,7 @@ class MockAutopilot:
         self._parser = dialect.MAVLink(None, 255, 0)
         self._parser.robust_parsing = True
         self._codec = codec_for(dialect) if o.signing_key is None else None    # lean codec (unsigned links)
+        self._msg_classes = dialect.mavlink_map
         self.signing: Signing | None = None
         if o.signing_key is not None:
             self.signing = Signing.from_file(o.signing_key, o.signing_link_id, o.allow_unsigned,
@@ -441,11 +446,25 @@ class MockAutopilot:
         if buf is None:
             buf = msg.pack(m)
         m.seq = (m.seq + 1) & 0xFF
+        self._out(buf, msg._header.msgId, sample_ms)        # not msg.id: BATTERY_STATUS has a field called id
+
+    def _send_fields(self, msg_id: int, fields: tuple, sample_ms: int | None = None) -> None:
+        """As _send(dialect message msg_id(*fields)), without making the message where the lean codec packs it
+        (the per-tick streams: a message object and its pack cost ~5 us)."""
+        m = self._mav
+        codec = self._codec
+        if codec is not None:
+            buf = codec.pack_fields(msg_id, fields, m.seq, m.srcSystem, m.srcComponent)
+        else:
+            buf = self._msg_classes[msg_id](*fields).pack(m)
+        m.seq = (m.seq + 1) & 0xFF
+        self._out(buf, msg_id, sample_ms)
+
+    def _out(self, buf: bytes, msg_id: int, sample_ms: int | None) -> None:
         if self._transport is None:
             return
         self.stats.tx += 1
         batch = self._batch
-        msg_id = msg._header.msgId              # not msg.id: BATTERY_STATUS has a field called id
         if batch is not None:
             batch.append((buf, msg_id, sample_ms))
             if sample_ms is not None:
@@ -627,8 +646,8 @@ class MockAutopilot:
             return
         opened = self._open_batch()
         try:
-            for msg in msgs:
-                self._send(msg)
+            for msg_id, fields in msgs:
+                self._send_fields(msg_id, fields)
         finally:
             self._close_batch(opened)
 

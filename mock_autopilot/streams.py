@@ -6,8 +6,10 @@ Streams (PX4 mavlink_main.cpp MAVLINK_MODE_ONBOARD rates; change them with MAV_C
   GLOBAL_POSITION_INT 50 Hz (flat earth around the home position), ALTITUDE 10 Hz, EXTENDED_SYS_STATE 5 Hz,
   SYS_STATUS 5 Hz (MAV_SYS_STATUS_PREARM_CHECK health bit = pre-arm checks pass; battery), HOME_POSITION 0.5 Hz,
   BATTERY_STATUS 0.5 Hz, DEBUG_VECT 10 Hz (two messages, see below). TIMESYNC requests are answered (intake.py).
-  A STATE SAMPLE (ATTITUDE_QUATERNION, ODOMETRY, LOCAL_POSITION_NED with one timestamp) goes out at the
-  LOCAL_POSITION_NED rate; a message sent in a sample restarts its own stream timer, so it is not sent twice.
+  A STATE SAMPLE (ATTITUDE_QUATERNION and LOCAL_POSITION_NED with one timestamp, ODOMETRY with them when its
+  own stream is due; clock.py 1.) goes out at the LOCAL_POSITION_NED rate; ATTITUDE_QUATERNION's timer restarts
+  with each sample, so it is not sent twice, and ODOMETRY only ever goes out in a sample while samples stream.
+  In lockstep a sample is one datagram, with whatever else the steps up to it emitted (server.py packetises).
   ODOMETRY: frame LOCAL_NED, child frame BODY_FRD, position NED, velocity in body FRD (as PX4), body rates.
   LOCAL_POSITION_NED: position and velocity NED.
 
@@ -21,6 +23,8 @@ import math
 from typing import TYPE_CHECKING, Callable
 
 from pymavlink.dialects.v20 import common as mav
+
+from .dynamics import X_POS_NED_M as _P, X_QUAT as _Q, X_RATES_FRD_RAD_S as _W, X_VEL_NED_M_S as _V
 
 if TYPE_CHECKING:
     from .server import MockAutopilot
@@ -44,6 +48,7 @@ STREAMS: list[tuple[str, int, float]] = [
 ]
 MSG_LPN, MSG_AQ, MSG_ODOM = (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
                              mav.MAVLINK_MSG_ID_ODOMETRY)
+MSG_ATT, MSG_GPI = mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
 ONE_SHOT = {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
 
 _SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
@@ -51,7 +56,8 @@ _SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACC
             | mav.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | mav.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
             | mav.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | mav.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
             | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mav.MAV_SYS_STATUS_AHRS | mav.MAV_SYS_STATUS_SENSOR_BATTERY)
-_NAN21 = [math.nan] + [0.0] * 20
+_NAN21 = (math.nan,) + (0.0,) * 20
+_ZERO4 = (0.0, 0.0, 0.0, 0.0)                  # ATTITUDE_QUATERNION.repr_offset_q
 
 
 def round_interval(interval_us: float, dt_us: int) -> int:
@@ -73,6 +79,7 @@ class Streams:
         self._srv = server
         self._mav = server._mav
         self._send = server._send
+        self._send_fields = server._send_fields
         self.plant = server.plant
         self.commander = server.commander
         self.personality = server.personality
@@ -84,13 +91,33 @@ class Streams:
             self.emitters[msg_id] = getattr(self, "emit_" + name.lower())
         self.default_interval = {m: round_interval(1e6 / hz, dt_us) for _, m, hz in STREAMS}
         self.next_due_us = 0
-        self.sample_msgs: dict[int, tuple] = {}      # t_ms -> the sample's messages (lockstep: for re-sending it)
+        self.sample_msgs: dict[int, tuple] = {}      # t_ms -> ((msg id, fields), ...) of a sample, for re-sending
+        self._snap: list | None = None               # plant state read once per run (see _state)
+        self._in_run = False
         self._cos_lat = math.cos(math.radians(server.options.home_lat_deg))
+
+    def _state(self) -> list:
+        """The plant's state vector now as Python floats (indices dynamics.X_*): one read per `run` instead of
+        one per field group and message."""
+        s = self._snap
+        if s is None:
+            s = self.plant.dynamics.x.tolist()
+            if self._in_run:
+                self._snap = s
+        return s
 
     def run(self) -> None:
         """Emit every stream that is due at the server's t_us and recompute next_due_us. The sample goes first: it
         restarts ATTITUDE_QUATERNION's timer (so that is not sent twice at one instant) and takes ODOMETRY along
         when that is due (ODOMETRY is never sent on its own while samples stream)."""
+        self._in_run = True
+        try:
+            self._run()
+        finally:
+            self._in_run = False
+            self._snap = None
+
+    def _run(self) -> None:
         t = self._srv.t_us
         streams = self.table
         lpn = streams[MSG_LPN]
@@ -142,21 +169,21 @@ class Streams:
                                               base, custom, status, 3))
 
     def emit_attitude(self) -> None:
-        dyn = self.plant.dynamics
-        w, x, y, z = dyn.quaternion_tuple
-        p, q, r = dyn.rates_tuple
+        s = self._state()
+        w, x, y, z = s[_Q:_Q + 4]
+        p, q, r = s[_W:_W + 3]
         roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
         pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
         yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        self._send(self._mav.attitude_encode(self._srv.t_us // 1000, roll, pitch, yaw, p, q, r))
+        self._send_fields(MSG_ATT, (self._srv.t_us // 1000, roll, pitch, yaw, p, q, r))
 
-    def emit_attitude_quaternion(self):
-        dyn = self.plant.dynamics
-        w, x, y, z = dyn.quaternion_tuple
-        p, q, r = dyn.rates_tuple
-        msg = self._mav.attitude_quaternion_encode(self._srv.t_us // 1000, w, x, y, z, p, q, r)
-        self._send(msg)
-        return msg
+    def emit_attitude_quaternion(self) -> tuple:
+        """Sends ATTITUDE_QUATERNION; returns (msg id, its fields) for a re-send."""
+        s = self._state()
+        fields = (self._srv.t_us // 1000, s[_Q], s[_Q + 1], s[_Q + 2], s[_Q + 3], s[_W], s[_W + 1], s[_W + 2],
+                  _ZERO4)
+        self._send_fields(MSG_AQ, fields)
+        return MSG_AQ, fields
 
     def emit_local_position_ned(self) -> None:
         """LOCAL_POSITION_NED's stream is the STATE SAMPLE."""
@@ -181,31 +208,29 @@ class Streams:
             odom = self.emit_odometry()
             if not resend:
                 od[1] = od[1] + od[0] if od[1] + od[0] > t else t + od[0]
-        dyn = self.plant.dynamics
-        px, py, pz = dyn.position_tuple
-        vx, vy, vz = dyn.velocity_tuple
-        lpn = self._mav.local_position_ned_encode(t // 1000, px, py, pz, vx, vy, vz)
-        if resend:
-            self._send(lpn)
-            return
+        s = self._state()
         t_ms = t // 1000
+        lpn = (t_ms, s[_P], s[_P + 1], s[_P + 2], s[_V], s[_V + 1], s[_V + 2])
+        if resend:
+            self._send_fields(MSG_LPN, lpn)
+            return
         if self._srv.gate is not None:
             sm = self.sample_msgs
-            sm[t_ms] = (aq, lpn) if odom is None else (aq, odom, lpn)
+            sm[t_ms] = (aq, (MSG_LPN, lpn)) if odom is None else (aq, odom, (MSG_LPN, lpn))
             if len(sm) > 256:
                 for k in sorted(sm)[:128]:
                     del sm[k]
-        self._send(lpn, sample_ms=t_ms)
+        self._send_fields(MSG_LPN, lpn, sample_ms=t_ms)
         aq_st = st[MSG_AQ]
         if aq_st[0] > 0:
             aq_st[1] = t + aq_st[0]
 
     def emit_odometry(self):
-        dyn = self.plant.dynamics
-        w, x, y, z = dyn.quaternion_tuple
-        p, q, r = dyn.rates_tuple
-        px, py, pz = dyn.position_tuple
-        vn, ve, vd = dyn.velocity_tuple
+        s = self._state()
+        px, py, pz = s[_P:_P + 3]
+        vn, ve, vd = s[_V:_V + 3]
+        w, x, y, z = s[_Q:_Q + 4]
+        p, q, r = s[_W:_W + 3]
         # velocity NED -> body FRD: v_b = R^T v_n
         r00 = 1 - 2 * (y * y + z * z); r01 = 2 * (x * y - w * z); r02 = 2 * (x * z + w * y)
         r10 = 2 * (x * y + w * z); r11 = 1 - 2 * (x * x + z * z); r12 = 2 * (y * z - w * x)
@@ -213,14 +238,13 @@ class Streams:
         vbx = r00 * vn + r10 * ve + r20 * vd
         vby = r01 * vn + r11 * ve + r21 * vd
         vbz = r02 * vn + r12 * ve + r22 * vd
-        msg = self._mav.odometry_encode(self._srv.t_us, mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_FRD,
-                                        px, py, pz, (w, x, y, z), vbx, vby, vbz, p, q, r,
-                                        _NAN21, _NAN21, 0, mav.MAV_ESTIMATOR_TYPE_NAIVE, 100)
-        self._send(msg)
-        return msg
+        fields = (self._srv.t_us, mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_FRD, px, py, pz, (w, x, y, z),
+                  vbx, vby, vbz, p, q, r, _NAN21, _NAN21, 0, mav.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+        self._send_fields(MSG_ODOM, fields)
+        return MSG_ODOM, fields
 
     def _latlon(self) -> tuple[int, int, float]:
-        px, py, pz = self.plant.dynamics.position_tuple
+        px, py, pz = self._state()[_P:_P + 3]
         lat0, lon0, alt0 = self._srv.home
         lat = lat0 + math.degrees(px / EARTH_RADIUS_M)
         lon = lon0 + math.degrees(py / (EARTH_RADIUS_M * self._cos_lat))
@@ -228,17 +252,16 @@ class Streams:
 
     def emit_global_position_int(self) -> None:
         lat, lon, alt = self._latlon()
-        dyn = self.plant.dynamics
-        vn, ve, vd = dyn.velocity_tuple
-        w, x, y, z = dyn.quaternion_tuple
+        s = self._state()
+        vn, ve, vd = s[_V:_V + 3]
+        w, x, y, z = s[_Q:_Q + 4]
         hdg = math.degrees(math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))) % 360.0
-        rel = -dyn.position_tuple[2]
-        self._send(self._mav.global_position_int_encode(
-            self._srv.t_us // 1000, lat, lon, int(round(alt * 1000)), int(round(rel * 1000)),
-            _i16(vn * 100), _i16(ve * 100), _i16(vd * 100), int(hdg * 100) % 36000))
+        rel = -s[_P + 2]
+        self._send_fields(MSG_GPI, (self._srv.t_us // 1000, lat, lon, int(round(alt * 1000)), int(round(rel * 1000)),
+                                    _i16(vn * 100), _i16(ve * 100), _i16(vd * 100), int(hdg * 100) % 36000))
 
     def emit_altitude(self) -> None:
-        rel = -self.plant.dynamics.position_tuple[2]
+        rel = -self._state()[_P + 2]
         amsl = self._srv.home[2] + rel
         self._send(self._mav.altitude_encode(self._srv.t_us, amsl, amsl, rel, rel, math.nan, rel))
 

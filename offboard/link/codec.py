@@ -76,7 +76,7 @@ class _Spec:
     """One message id: pymavlink's class and its tables, plus the generated pack / decode functions."""
 
     __slots__ = ("cls", "lean_cls", "msg_id", "extra", "unpacker", "size", "zeros", "id_bytes", "wire_values",
-                 "build")
+                 "wire_from_fields", "build")
 
     def __init__(self, cls) -> None:
         self.cls = cls
@@ -87,7 +87,7 @@ class _Spec:
         self.zeros = bytes(self.size)
         self.id_bytes = bytes((cls.id & 0xFF, (cls.id >> 8) & 0xFF, cls.id >> 16))
         self.lean_cls = _lean_class(cls)
-        self.wire_values, self.build = _generate(cls, self.lean_cls)
+        self.wire_values, self.wire_from_fields, self.build = _generate(cls, self.lean_cls)
 
 
 def _payload(self):
@@ -106,13 +106,17 @@ def _lean_class(cls):
 
 def _generate(cls, lean_cls):
     """From pymavlink's tables: wire_values(msg) -> the flat tuple its struct packs (wire order, arrays expanded,
-    as the class's own pack does), and build(t, header, frame, crc) -> the message `MAVLink.decode` would make
-    from the unpacked tuple t (fields in declaration order, arrays as lists), as a `lean_cls` instance."""
+    as the class's own pack does), wire_from_fields(v) -> the same from the field values in declaration order (the
+    constructor's arguments), and build(t, header, frame, crc) -> the message `MAVLink.decode` would make from the
+    unpacked tuple t (fields in declaration order, arrays as lists), as a `lean_cls` instance."""
     wire = cls.ordered_fieldnames
     lengths = cls.lengths
-    flat = []
+    position = {name: i for i, name in enumerate(cls.fieldnames)}
+    flat, flat_v = [], []
     for name, n in zip(wire, lengths):
         flat += [f"m.{name}"] if n == 1 else [f"m.{name}[{k}]" for k in range(n)]
+        j = position[name]
+        flat_v += [f"v[{j}]"] if n == 1 else [f"v[{j}][{k}]" for k in range(n)]
     starts = [sum(lengths[:k]) for k in range(len(lengths))]
     items = []
     for i, name in enumerate(cls.fieldnames):
@@ -121,13 +125,14 @@ def _generate(cls, lean_cls):
         value = f"t[{tip}]" if n == 1 else "[" + ", ".join(f"t[{tip + k}]" for k in range(n)) + "]"
         items.append(f"{name!r}: {value}")
     src = (f"def wire_values(m):\n    return ({', '.join(flat)},)\n"
+           f"def wire_from_fields(v):\n    return ({', '.join(flat_v)},)\n"
            f"def build(t, header, frame, crc):\n"
            f"    m = _new(_cls)\n"
            f"    m.__dict__ = {{'_header': header, '_msgbuf': frame, '_crc': crc, {', '.join(items)}}}\n"
            f"    return m\n")
     env = {"_new": object.__new__, "_cls": lean_cls}
     exec(compile(src, f"<codec {cls.msgname}>", "exec"), env)
-    return env["wire_values"], env["build"]
+    return env["wire_values"], env["wire_from_fields"], env["build"]
 
 
 def lean_ids(dialect=_common) -> tuple[int, ...]:
@@ -163,6 +168,12 @@ class Codec:
         """An unsigned frame straight from the flat wire-order values (no message object); KeyError if msg_id is
         not one of this codec's ids."""
         return self.frame(self._specs[msg_id], wire_values, seq, src_system, src_component)
+
+    def pack_fields(self, msg_id: int, fields: Sequence, seq: int, src_system: int, src_component: int) -> bytes:
+        """The frame of the message `cls(*fields)` would be (fields in declaration order, arrays as sequences),
+        without making it; KeyError if msg_id is not one of this codec's ids."""
+        spec = self._specs[msg_id]
+        return self.frame(spec, spec.wire_from_fields(fields), seq, src_system, src_component)
 
     @staticmethod
     def frame(spec: _Spec, values: tuple, seq: int, src_system: int, src_component: int) -> bytes:
