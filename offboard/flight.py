@@ -24,6 +24,7 @@ import asyncio
 import math
 import signal
 import time
+from array import array
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
@@ -35,7 +36,7 @@ from .control.types import VehicleState
 from .flight_core import (DONE, EXIT_FAILED, EXIT_HANDOVER, EXIT_OK, EXIT_SIGINT, EXIT_SIGTERM, FLYING, HANDOVER,
                           LAND, LANDED_ON_GROUND, PRESTREAM, STREAMING, TAKEOFF, TRACK, FlightCore, FlightPlan,
                           LatencyEstimator, StateAssembler, StateCheck, TickResult)
-from .flightlog import FlightLog, warm_up
+from .flightlog import NUMERIC_COLUMNS, TRACK_COLUMNS, FlightLog, tick_values, warm_up
 from .frames import quat_to_euler, quat_to_euler_tuple
 from .link.autopilots import Autopilot, ArduPilot, AP_GUIDED, AP_GUIDED_NOGPS, GUID_OPTIONS_THRUST_BIT, \
     detect, result_name
@@ -46,6 +47,7 @@ from .settings import Mission
 COMMAND_TRIES = 3                 # a COMMAND_LONG is sent up to this often within timeouts.command_s
 NAN = math.nan
 _NAN3, _NAN6, _NAN11 = (NAN,) * 3, (NAN,) * 6, (NAN,) * 11
+_NO_REFERENCE = (np.full(3, NAN), np.full(3, NAN))         # position, velocity of a row without a reference
 _LPN, _AQ, _HB = (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
                   mavlink.MAVLINK_MSG_ID_HEARTBEAT)
 # the other messages we read (everything else, e.g. the autopilot's ATTITUDE or GLOBAL_POSITION_INT streams, is
@@ -75,33 +77,29 @@ class FlightResult:
 
 
 class _Track:
-    """Rows of the tracking phase, for the summary metrics: flat lists of floats (nothing for the garbage
-    collector to scan, flight after flight), arrays once at the end."""
+    """Rows of the tracking phase for the summary metrics: a float array the log kernel fills (flightlog
+    TRACK_COLUMNS per row), grown by doubling."""
 
     def __init__(self) -> None:
-        self.t, self.p, self.r, self.yaw, self.yaw_r, self.d_true, self.d_hat = [], [], [], [], [], [], []
+        self.rows = np.empty((1024, TRACK_COLUMNS))
+        self.n = 0
 
-    def add(self, t: float, p, r, yaw: float, yaw_r: float, d_true, d_hat) -> None:
-        """One row: p, r (3 each), d_true, d_hat (6 each) as sequences of floats."""
-        self.t.append(t)
-        self.p += p
-        self.r += r
-        self.yaw.append(yaw)
-        self.yaw_r.append(yaw_r)
-        self.d_true += d_true
-        self.d_hat += d_hat
+    def next_row(self) -> int:
+        """The index of a new row (for tick_values to fill)."""
+        if self.n == len(self.rows):
+            self.rows = np.concatenate((self.rows, np.empty_like(self.rows)))
+        self.n += 1
+        return self.n - 1
 
     def series(self, controller: str, output: str) -> Optional[Series]:
-        if not self.t:
+        if not self.n:
             return None
         ch = (0, 1, 2, 3, 4, 5) if output == "torque" else (0, 1, 2)
         if controller != "smc_do":
             ch = ()
-        return Series(controller, output, np.asarray(self.t, dtype=float),
-                      np.asarray(self.p, dtype=float).reshape(-1, 3), np.asarray(self.r, dtype=float).reshape(-1, 3),
-                      np.asarray(self.yaw, dtype=float), np.asarray(self.yaw_r, dtype=float),
-                      np.asarray(self.d_true, dtype=float).reshape(-1, 6),
-                      np.asarray(self.d_hat, dtype=float).reshape(-1, 6), ch)
+        r = self.rows[:self.n]
+        return Series(controller, output, r[:, 0].copy(), r[:, 1:4].copy(), r[:, 4:7].copy(), r[:, 7].copy(),
+                      r[:, 8].copy(), r[:, 9:15].copy(), r[:, 15:21].copy(), ch)
 
 
 class FlightRunner:
@@ -141,6 +139,7 @@ class FlightRunner:
         self.target = (1, 1)
         self.log: Optional[FlightLog] = None
         self.track = _Track()
+        self._row = np.empty(len(NUMERIC_COLUMNS))      # the numeric columns of the last row
         self._outbox: list = []
         self._acks: dict[int, asyncio.Future] = {}
         self._params: dict[str, asyncio.Future] = {}
@@ -394,48 +393,28 @@ class FlightRunner:
     # --- log ------------------------------------------------------------------------------------------------
 
     def _log_row(self, st: VehicleState, res: TickResult, event: str = "") -> None:
-        """The tick's row, built from Python floats (numpy scalars and small arrays cost several times more)."""
+        """The tick's row (and its tracking row), computed and formatted by the log's compiled kernel."""
         core = self.core
-        pos = st.position_ned_m.tolist()
-        qw, qx, qy, qz = st.quaternion.tolist()
-        roll, pitch, yaw = quat_to_euler_tuple(qw, qx, qy, qz)
         ref, out = res.reference, res.out
-        # the true disturbance (mock only): force as is, torque as generalized force W^T tau (W: Euler rates ->
-        # body rates), written as the matrix product sums it
-        fx, fy, fz = self._dist_f
-        tx, ty, tz = self._dist_t
-        if tx == tx and ty == ty and tz == tz:
-            cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
-            d_true = (fx, fy, fz, tx + 0.0 * ty + 0.0 * tz, 0.0 * tx + cr * ty + -sr * tz,
-                      -sp * tx + sr * cp * ty + cr * cp * tz)
-        else:
-            d_true = (fx, fy, fz, NAN, NAN, NAN)
         phase = core.phase
-        if ref is not None:
-            rp, rv, ryaw = ref.position_ned_m.tolist(), ref.velocity_ned_m_s.tolist(), float(ref.yaw_rad)
-            err = (pos[0] - rp[0], pos[1] - rp[1], pos[2] - rp[2])
-            eyaw = math.atan2(math.sin(yaw - ryaw), math.cos(yaw - ryaw))
-            if phase == TRACK and out is not None:
-                self.track.add(core.t_track, pos, rp, yaw, ref.yaw_rad, d_true, out.d_hat_tuple)
-        else:
-            rp = rv = err = _NAN3
-            ryaw = eyaw = NAN
-        if self.log is None:
+        track = self.track
+        k = track.next_row() if phase == TRACK and ref is not None and out is not None else -1
+        log = self.log
+        if log is None and k < 0:
             return
-        if out is not None:
-            u, dh = out.u_tuple, out.d_hat_tuple
-        else:
-            u = dh = _NAN6
-        if fx != fx:
-            d_true = _NAN6
         ls = self.link.stats
         t_s = st.t_s
-        self.log.write_fields(
-            [time.monotonic() - self.t0_wall, t_s, round(t_s * 1000), core.t_track if phase == TRACK else NAN,
-             *pos, *st.velocity_ned_m_s.tolist(), qw, qx, qy, qz, roll, pitch, yaw, *st.rates_frd_rad_s.tolist(),
-             *rp, *rv, ryaw, *err, eyaw, *u, *dh, *d_true, *(res.setpoint or _NAN11),
-             ls.rx_messages, ls.rx_bad, ls.rx_foreign, ls.rx_rejected, ls.tx_messages, ls.tx_errors, self.bad_samples],
-            phase, self.ms.law, self.ms.output, event)
+        scalars = array("d", (
+            time.monotonic() - self.t0_wall, t_s, round(t_s * 1000), core.t_track if phase == TRACK else NAN,
+            NAN if ref is None else ref.yaw_rad, *(_NAN6 if out is None else out.u_tuple),
+            *(_NAN6 if out is None else out.d_hat_tuple), *self._dist_f, *self._dist_t, *(res.setpoint or _NAN11),
+            ls.rx_messages, ls.rx_bad, ls.rx_foreign, ls.rx_rejected, ls.tx_messages, ls.tx_errors, self.bad_samples))
+        state = (st.position_ned_m, st.velocity_ned_m_s, st.quaternion, st.rates_frd_rad_s)
+        refs = _NO_REFERENCE if ref is None else (ref.position_ned_m, ref.velocity_ned_m_s)
+        if log is None:
+            tick_values(self._row, *state, *refs, scalars, track.rows, k)
+        else:
+            log.write_tick(self._row, state, refs, scalars, track.rows, k, phase, self.ms.law, self.ms.output, event)
 
     # --- commands -------------------------------------------------------------------------------------------
 

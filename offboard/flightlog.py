@@ -25,6 +25,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from .frames import quat_to_euler_tuple
 from .jit import COMPILED, njit
 
 NAN = float("nan")
@@ -53,6 +54,7 @@ assert _TEXT_AT == [4, 5, 6] and COLUMNS[-1] == "event"             # the layout
 _N_HEAD = _TEXT_AT[0]                      # numeric columns before the texts
 _N_NUMERIC = len(NUMERIC_COLUMNS)
 _IS_INT = np.array([c in _INT_COLUMNS for c in NUMERIC_COLUMNS], dtype=np.bool_)
+_INT_AT = [i for i, c in enumerate(NUMERIC_COLUMNS) if c in _INT_COLUMNS]
 _POW10 = np.array([10.0 ** k for k in range(23)])      # exact doubles
 _PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode(), dtype=np.uint8).copy()
 _BUF_BYTES = 4096                          # 70 numbers of at most 17 characters + commas + the texts
@@ -104,26 +106,32 @@ class FlightLog:
             line = ",".join(_fmt(v) for v in values) + "\n"
         self._emit(line.encode())
 
-    def write_fields(self, numbers: Sequence, phase: str, controller: str, output: str, event: str = "") -> None:
-        """One row from its numeric columns (in NUMERIC_COLUMNS order) and its texts: the same bytes as `write`
-        of the whole row; rows without an event are formatted by the compiled kernel (the control tick's path)."""
+    def write_tick(self, values: np.ndarray, state: tuple, ref: tuple, scalars, track: np.ndarray, k: int,
+                   phase: str, controller: str, output: str, event: str = "") -> None:
+        """The row of a control tick (see `tick_values` for the arguments; `values` receives the numeric columns,
+        `track[k]` the tracking row if k >= 0): computed and formatted by the compiled kernel; a row with an event,
+        or one the kernel cannot format exactly, is formatted by `write` (the same bytes)."""
         if self._fd < 0:
             return
         if COMPILED and not event:
             mid = self._mid.get((phase, controller, output))
             if mid is None:
                 mid = self._texts(phase, controller, output)
-            try:
-                nums = array("d", numbers)
-            except (TypeError, OverflowError):                # not all numbers: the generic path
-                nums = mid = None
-            if mid is not None and len(nums) == _N_NUMERIC:
-                n = _format_row(nums, mid, self._buf)
+            if mid is not None:
+                n = _tick_row(values, *state, *ref, scalars, track, k, mid, self._buf)
                 if n >= 0:
                     self._emit(self._view[:n])
                     return
-        numbers = list(numbers)
-        self.write(numbers[:_N_HEAD] + [phase, controller, output] + numbers[_N_HEAD:] + [event])
+            else:
+                tick_values(values, *state, *ref, scalars, track, k)
+        else:
+            tick_values(values, *state, *ref, scalars, track, k)
+        nums = values.tolist()
+        for i in _INT_AT:                                    # counters were exact integers (< 2^53) as floats
+            v = nums[i]
+            if v == v and abs(v) < 9.0e15 and v == int(v):
+                nums[i] = int(v)
+        self.write(nums[:_N_HEAD] + [phase, controller, output] + nums[_N_HEAD:] + [event])
 
     def _texts(self, phase, controller, output) -> "np.ndarray | None":
         """The bytes of the text columns between the leading numbers and the rest (cached)."""
@@ -337,11 +345,81 @@ def _format_row(values, mid, out) -> int:
     return n
 
 
+# tick_values: the `scalars` of a tick, in this order (numbers of values)
+SCALARS = [("wall_s", 1), ("t_s", 1), ("time_boot_ms", 1), ("t_track_s", 1), ("ref_yaw_rad", 1), ("u", 6),
+           ("d_hat", 6), ("dist_force_ned_n", 3), ("dist_torque_frd_n_m", 3), ("setpoint", 11), ("link", 6),
+           ("bad_samples", 1)]
+N_SCALARS = sum(n for _, n in SCALARS)
+TRACK_COLUMNS = 21        # t_track_s, position (3), reference (3), yaw, yaw reference, d_true (6), d_hat (6)
+
+
+@njit
+def tick_values(values, pos, vel, q, rates, ref_pos, ref_vel, scalars, track, k: int) -> None:
+    """The numeric columns of a tick's row (NUMERIC_COLUMNS order) into `values`, from the state sample
+    (position, velocity NED, quaternion, body rates FRD), the reference (position, velocity; NaN without one) and
+    `scalars` (SCALARS order). Euler angles from the quaternion, error = position - reference and the yaw error
+    wrapped, d_true = the mock's disturbance force and its torque as a generalized force W^T tau (NaN where the
+    autopilot publishes none; all six NaN without a force). If k >= 0, track[k] gets the tracking row (d_true
+    with the force even when the torque is unknown)."""
+    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+    roll, pitch, yaw = quat_to_euler_tuple(qw, qx, qy, qz)
+    ryaw = scalars[4]
+    fx, fy, fz, tx, ty, tz = scalars[17], scalars[18], scalars[19], scalars[20], scalars[21], scalars[22]
+    if tx == tx and ty == ty and tz == tz:
+        cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+        gx = tx + 0.0 * ty + 0.0 * tz                      # W^T tau summed as the matrix product does
+        gy = 0.0 * tx + cr * ty + -sr * tz
+        gz = -sp * tx + sr * cp * ty + cr * cp * tz
+    else:
+        gx = gy = gz = math.nan
+    for i in range(4):                                     # wall_s, t_s, time_boot_ms, t_track_s
+        values[i] = scalars[i]
+    for i in range(3):
+        values[4 + i] = pos[i]
+        values[7 + i] = vel[i]
+        values[17 + i] = rates[i]
+        values[20 + i] = ref_pos[i]
+        values[23 + i] = ref_vel[i]
+        values[27 + i] = pos[i] - ref_pos[i]
+    values[10], values[11], values[12], values[13] = qw, qx, qy, qz
+    values[14], values[15], values[16] = roll, pitch, yaw
+    values[26] = ryaw
+    values[30] = math.atan2(math.sin(yaw - ryaw), math.cos(yaw - ryaw))
+    for i in range(12):                                    # u, d_hat
+        values[31 + i] = scalars[5 + i]
+    if fx == fx:
+        values[43], values[44], values[45], values[46], values[47], values[48] = fx, fy, fz, gx, gy, gz
+    else:
+        for i in range(6):
+            values[43 + i] = math.nan
+    for i in range(18):                                    # setpoint, link counters, bad samples
+        values[49 + i] = scalars[23 + i]
+    if k >= 0:
+        row = track[k]
+        row[0] = scalars[3]
+        for i in range(3):
+            row[1 + i] = pos[i]
+            row[4 + i] = ref_pos[i]
+        row[7], row[8] = yaw, ryaw
+        row[9], row[10], row[11], row[12], row[13], row[14] = fx, fy, fz, gx, gy, gz
+        for i in range(6):
+            row[15 + i] = scalars[11 + i]
+
+
+@njit
+def _tick_row(values, pos, vel, q, rates, ref_pos, ref_vel, scalars, track, k, mid, out) -> int:
+    """tick_values, then the row's bytes into out (see _format_row)."""
+    tick_values(values, pos, vel, q, rates, ref_pos, ref_vel, scalars, track, k)
+    return _format_row(values, mid, out)
+
+
 def warm_up() -> None:
-    """Compile the row kernel now (or load it from numba's cache), so that the first row does not wait for it."""
+    """Compile the row kernels now (or load them from numba's cache), so that the first row does not wait."""
     if COMPILED:
-        _format_row(array("d", bytes(8 * _N_NUMERIC)), np.frombuffer(b"-", dtype=np.uint8),
-                    np.empty(_BUF_BYTES, dtype=np.uint8))
+        v3 = np.zeros(3)
+        _tick_row(np.empty(_N_NUMERIC), v3, v3, np.array([1.0, 0.0, 0.0, 0.0]), v3, v3, v3,
+                  array("d", bytes(8 * N_SCALARS)), np.empty((1, TRACK_COLUMNS)), 0,
+                  np.frombuffer(b"-", dtype=np.uint8), np.empty(_BUF_BYTES, dtype=np.uint8))
 
 
 def read_log(path: str | Path) -> tuple[dict[str, np.ndarray], list[str], int]:

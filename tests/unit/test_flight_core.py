@@ -259,30 +259,59 @@ def test_row_kernel_writes_python_format():
     assert buf[:n].tobytes().decode() == "0,1,9,track,a,10,99,100,4004,12345678901,9000000000000000"
 
 
-def test_write_fields_writes_the_bytes_of_write(tmp_path):
-    """The tick's row path (numbers + texts) and the generic one give the same file, events, unexpected types and
-    ties included."""
+def _expected_row(pos, vel, q, rates, ref, scal):
+    """A tick's numeric columns in plain Python (the definition tick_values follows)."""
+    from offboard.frames import quat_to_euler_tuple
+    roll, pitch, yaw = quat_to_euler_tuple(*q)
+    rp, rv = ref if ref is not None else ([math.nan] * 3, [math.nan] * 3)
+    ryaw = scal[4]
+    f, t = scal[17:20], scal[20:23]
+    w = np.array([[1.0, 0.0, -math.sin(pitch)], [0.0, math.cos(roll), math.sin(roll) * math.cos(pitch)],
+                  [0.0, -math.sin(roll), math.cos(roll) * math.cos(pitch)]])
+    d_true = list(f) + (w.T @ np.array(t)).tolist()
+    track = [scal[3], *pos, *rp, yaw, ryaw, *d_true, *scal[11:17]]
+    if math.isnan(f[0]):
+        d_true = [math.nan] * 6
+    row = (list(scal[:4]) + list(pos) + list(vel) + list(q) + [roll, pitch, yaw] + list(rates) + list(rp) + list(rv)
+           + [ryaw] + [pos[i] - rp[i] for i in range(3)] + [math.atan2(math.sin(yaw - ryaw), math.cos(yaw - ryaw))]
+           + list(scal[5:17]) + d_true + list(scal[23:34]) + [int(v) for v in scal[34:41]])
+    row[2] = int(row[2])
+    return row, track
+
+
+def test_write_tick_is_the_rows_definition(tmp_path):
+    """The tick's compiled row (values and bytes) equals the row computed and formatted in plain Python: with and
+    without a reference, disturbance force, torque; event rows, a rounding tie; and the tracking row."""
+    from array import array
+    from offboard.flightlog import N_SCALARS, TRACK_COLUMNS
     rng = np.random.default_rng(11)
     a, b = FlightLog(tmp_path / "a.csv"), FlightLog(tmp_path / "b.csv")
-    texts = [c for c in COLUMNS if c not in NUMERIC_COLUMNS]
-    assert texts == ["phase", "controller", "output", "event"]
+    values, track = np.empty(len(NUMERIC_COLUMNS)), np.empty((1, TRACK_COLUMNS))
     for i in range(300):
-        nums = [round(v) if c in ("time_boot_ms", "rx_messages", "tx_messages", "bad_samples") else v
-                for c, v in zip(NUMERIC_COLUMNS, (rng.normal(0, 10, len(NUMERIC_COLUMNS)) * 10.0 ** rng.integers(
-                    -6, 6, len(NUMERIC_COLUMNS))).tolist())]
-        nums[NUMERIC_COLUMNS.index("rx_bad")] = int(rng.integers(0, 5))
-        for c in ("rx_foreign", "rx_rejected", "tx_errors"):
-            nums[NUMERIC_COLUMNS.index(c)] = 0
+        pos, vel, rates = rng.normal(0, 3, 3), rng.normal(0, 2, 3), rng.normal(0, 0.5, 3)
+        q = euler_to_quat(*rng.uniform(-0.6, 0.6, 3))
+        ref = None if i % 5 == 0 else (rng.normal(0, 3, 3), rng.normal(0, 2, 3))
+        scal = (rng.normal(0, 10, N_SCALARS) * 10.0 ** rng.integers(-6, 6, N_SCALARS)).tolist()
+        scal[2] = round(abs(scal[2]) * 1e3)                                 # time_boot_ms
+        scal[34:41] = [int(v) for v in rng.integers(0, 10 ** 6, 7)]         # counters
+        if ref is None:
+            scal[4] = math.nan
         if i % 7 == 0:
-            nums[5] = math.nan
+            scal[17:20] = [math.nan] * 3                                   # no force published
+        if i % 11 == 0:
+            scal[20:23] = [math.nan] * 3                                   # no torque
         if i == 3:
-            nums[9] = 100000000.5                                        # a tie: Python formats the row
-        if i == 4:
-            nums[9] = None                                               # an unexpected type: the slow path
+            scal[0] = 100000000.5                                          # a tie: Python formats the row
         phase = ("track", "land")[i % 2]
         event = "handover: why, with a comma\nand a line break" if i == 5 else ""
-        a.write_fields(nums, phase, "smc_do", "attitude", event)
-        b.write(nums[:4] + [phase, "smc_do", "attitude"] + nums[4:] + [event])
+        refs = (np.full(3, math.nan), np.full(3, math.nan)) if ref is None else ref
+        a.write_tick(values, (pos, vel, q, rates), refs, array("d", scal), track, 0, phase, "smc_do", "attitude",
+                     event)
+        row, track_row = _expected_row(pos.tolist(), vel.tolist(), q.tolist(), rates.tolist(),
+                                       None if ref is None else (ref[0].tolist(), ref[1].tolist()), scal)
+        assert np.array_equal(values, np.array(row, dtype=float), equal_nan=True), i
+        assert np.array_equal(track[0], np.array(track_row), equal_nan=True), i
+        b.write(row[:4] + [phase, "smc_do", "attitude"] + row[4:] + [event])
     a.close(), b.close()
     assert a.rows == b.rows == 300
     assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
