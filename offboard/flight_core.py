@@ -21,6 +21,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from .control.law import SlidingModeController
 from .control.types import ControlOutput, Reference, VehicleState
 from .frames import euler_to_quat, quat_to_euler_tuple
+from .jit import njit
 from .link.autopilots import Autopilot, attitude_to_rates, restamp
 from .settings import Mission
 from .trajectory import Sample, Waypoints, min_jerk, reference
@@ -105,52 +106,91 @@ class StateCheck:
     """Plausibility of each state sample against the last good one (pure): speed, velocity change (a sudden
     slow-down to rest, as at touchdown, is allowed) and position against the prediction from the last good
     sample, within the bounds of `StateCheckSettings`; an estimator reset announced by the autopilot (`reset()`)
-    makes the next sample bad."""
+    makes the next sample bad. The tests run compiled (`check_sample`)."""
 
     def __init__(self, settings) -> None:
         self.s = settings
-        self._max_rate = math.radians(settings.max_rate_deg_s)
-        self.good: Optional[tuple] = None          # (t_s, position, velocity, speed) of the last good sample
+        self._bounds = np.array([settings.max_speed_m_s, math.radians(settings.max_rate_deg_s),
+                                 settings.max_acceleration_m_s2, settings.velocity_tolerance_m_s,
+                                 settings.position_tolerance_m])
+        self._good = np.zeros(9)                   # see check_sample
         self._reset: Optional[str] = None
+        z = np.zeros(3)
+        check_sample(0.0, z, z, z, np.zeros(9), self._bounds)      # compiled (or loaded) now, not at a sample
+
+    @property
+    def good(self) -> Optional[tuple]:
+        """(t_s, position, velocity, speed) of the last good sample, or None."""
+        g = self._good.tolist()
+        return (g[0], g[1:4], g[4:7], g[7]) if g[8] else None
 
     def reset(self, what: str) -> None:
         self._reset = what
 
     def check(self, st: VehicleState) -> Optional[str]:
         """None if the sample is plausible (it becomes the last good one), else a one-line reason."""
-        s = self.s
         if self._reset is not None:
             reason, self._reset = self._reset, None
             return reason
-        vx, vy, vz = v = st.velocity_ned_m_s.tolist()
-        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
-        if speed > s.max_speed_m_s:
-            return f"speed {speed:.1f} m/s beyond the plausible {s.max_speed_m_s:g} m/s"
-        p, q, r = st.rates_frd_rad_s.tolist()
-        if max(abs(p), abs(q), abs(r)) > self._max_rate:
+        code, value, dt = check_sample(float(st.t_s), st.position_ned_m, st.velocity_ned_m_s, st.rates_frd_rad_s,
+                                       self._good, self._bounds)
+        if code == CHECK_OK:
+            return None
+        s = self.s
+        if code == CHECK_SPEED:
+            return f"speed {value:.1f} m/s beyond the plausible {s.max_speed_m_s:g} m/s"
+        if code == CHECK_RATE:
             return f"body rate beyond the plausible {s.max_rate_deg_s:g} deg/s"
-        pos = st.position_ned_m.tolist()
-        g = self.good
-        if g is not None:
-            gt, gp, gv, g_speed = g
-            dt = st.t_s - gt
-            if dt > 0.0:
-                a = s.max_acceleration_m_s2
-                gvx, gvy, gvz = gv
-                dx, dy, dz = vx - gvx, vy - gvy, vz - gvz
-                dv = math.sqrt(dx * dx + dy * dy + dz * dz)
-                stop = g_speed if speed < g_speed else 0.0      # a sudden stop (touchdown, impact) is physical
-                if dv > s.velocity_tolerance_m_s + a * dt + stop:
-                    return f"velocity jump of {dv:.2f} m/s in {dt:.3f} s"
-                h = 0.5 * dt
-                ex = pos[0] - gp[0] - h * (gvx + vx)
-                ey = pos[1] - gp[1] - h * (gvy + vy)
-                ez = pos[2] - gp[2] - h * (gvz + vz)
-                e = math.sqrt(ex * ex + ey * ey + ez * ez)
-                if e > s.position_tolerance_m + 0.5 * a * dt * dt:
-                    return f"position jump of {e:.2f} m in {dt:.3f} s"
-        self.good = (st.t_s, pos, v, speed)
-        return None
+        if code == CHECK_VELOCITY:
+            return f"velocity jump of {value:.2f} m/s in {dt:.3f} s"
+        return f"position jump of {value:.2f} m in {dt:.3f} s"
+
+
+CHECK_OK, CHECK_SPEED, CHECK_RATE, CHECK_VELOCITY, CHECK_POSITION = 0, 1, 2, 3, 4
+
+
+@njit
+def check_sample(t_s: float, pos, vel, rates, good, bounds) -> tuple:
+    """StateCheck's tests of one sample (NED position, velocity, FRD body rates) against the last good one
+    (good: t_s, position (3), velocity (3), speed, 1 if there is one; bounds: max speed m/s, max body rate rad/s,
+    max acceleration m/s^2, velocity tolerance m/s, position tolerance m): (CHECK_* code, the value that broke
+    the bound, dt s). A plausible sample becomes the last good one."""
+    vx, vy, vz = vel[0], vel[1], vel[2]
+    speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if speed > bounds[0]:
+        return CHECK_SPEED, speed, 0.0
+    rate = abs(rates[0])                                 # max(|p|, |q|, |r|) as Python's max compares
+    if abs(rates[1]) > rate:
+        rate = abs(rates[1])
+    if abs(rates[2]) > rate:
+        rate = abs(rates[2])
+    if rate > bounds[1]:
+        return CHECK_RATE, rate, 0.0
+    if good[8] != 0.0:
+        dt = t_s - good[0]
+        if dt > 0.0:
+            a = bounds[2]
+            gvx, gvy, gvz = good[4], good[5], good[6]
+            dx, dy, dz = vx - gvx, vy - gvy, vz - gvz
+            dv = math.sqrt(dx * dx + dy * dy + dz * dz)
+            g_speed = good[7]
+            stop = g_speed if speed < g_speed else 0.0      # a sudden stop (touchdown, impact) is physical
+            if dv > bounds[3] + a * dt + stop:
+                return CHECK_VELOCITY, dv, dt
+            h = 0.5 * dt
+            ex = pos[0] - good[1] - h * (gvx + vx)
+            ey = pos[1] - good[2] - h * (gvy + vy)
+            ez = pos[2] - good[3] - h * (gvz + vz)
+            e = math.sqrt(ex * ex + ey * ey + ez * ez)
+            if e > bounds[4] + 0.5 * a * dt * dt:
+                return CHECK_POSITION, e, dt
+    good[0] = t_s
+    for i in range(3):
+        good[1 + i] = pos[i]
+        good[4 + i] = vel[i]
+    good[7] = speed
+    good[8] = 1.0
+    return CHECK_OK, 0.0, 0.0
 
 
 class LatencyEstimator:
