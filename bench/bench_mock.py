@@ -6,7 +6,9 @@
    it does not read, and with mock and peer in one process.
 2. CPU per simulated second at --speed 1: the mock alone in its own process, hovering in Hold after a takeoff,
    default onboard streams sent to a UDP sink; CPU from /proc/PID/stat (user + system).
-3. Micro numbers: one physics step, packing one message, parsing one message.
+3. Micro numbers: one physics step; packing and parsing each hot message (the ones of a lockstep tick) with
+   pymavlink and with the lean codec (offboard/link/codec.py), and one state-sample datagram.
+The lockstep runs also count the datagrams the peer received per state sample.
 
     python bench/bench_mock.py [--flight-s 30] [--cpu-wall-s 10]
 """
@@ -15,6 +17,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import math
 import os
 import sys
 import time
@@ -41,6 +44,8 @@ class _Peer(asyncio.DatagramProtocol):
         self.transport = None
         self.done = asyncio.get_running_loop().create_future()
         self.first_wall = None
+        self.datagrams = 0
+        self.datagrams_at_first = 0
 
     def connection_made(self, transport) -> None:
         self.transport = transport
@@ -50,6 +55,7 @@ class _Peer(asyncio.DatagramProtocol):
         self.mav.seq = (self.mav.seq + 1) & 0xFF
 
     def datagram_received(self, data, addr) -> None:
+        self.datagrams += 1
         for m in self.mav.parse_buffer(data) or ():
             if m.get_msgId() != mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED or m.time_boot_ms == self.last:
                 continue
@@ -58,6 +64,7 @@ class _Peer(asyncio.DatagramProtocol):
             self.k += 1
             if k == 0:
                 self.first_wall = time.perf_counter()
+                self.datagrams_at_first = self.datagrams
                 self.send(self.mav.command_long_encode(1, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                                        mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, SAMPLE_US,
                                                        0, 0, 0, 0, 0))
@@ -80,7 +87,8 @@ LEAN = (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav
         mav.MAVLINK_MSG_ID_ALTITUDE)
 
 
-async def _lockstep_peer(address, n: int, hover: float, disable: tuple = ()) -> tuple[float, float]:
+async def _lockstep_peer(address, n: int, hover: float, disable: tuple = ()) -> tuple[float, float, float]:
+    """(wall s, simulated s, datagrams received per state sample)."""
     loop = asyncio.get_running_loop()
     peer = _Peer(n, hover, disable)
     await loop.create_datagram_endpoint(lambda: peer, local_addr=("127.0.0.1", 0))
@@ -88,7 +96,7 @@ async def _lockstep_peer(address, n: int, hover: float, disable: tuple = ()) -> 
     peer.send(peer.mav.heartbeat_encode(mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0))
     t_end = await asyncio.wait_for(peer.done, 600)
     peer.transport.close()
-    return t_end - peer.first_wall, peer.last / 1000.0
+    return t_end - peer.first_wall, peer.last / 1000.0, (peer.datagrams - peer.datagrams_at_first) / max(1, peer.k)
 
 
 async def bench_lockstep_subprocess(flight_s: float, hover: float, disable: tuple = ()) -> dict:
@@ -98,11 +106,12 @@ async def bench_lockstep_subprocess(flight_s: float, hover: float, disable: tupl
     try:
         line = (await proc.stdout.readline()).decode()
         port = int(line.rsplit(":", 1)[1])
-        wall, sim = await _lockstep_peer(("127.0.0.1", port), int(flight_s * 1e6 / SAMPLE_US), hover, disable)
+        wall, sim, per = await _lockstep_peer(("127.0.0.1", port), int(flight_s * 1e6 / SAMPLE_US), hover,
+                                              disable)
     finally:
         proc.send_signal(2)
         await proc.wait()
-    return {"wall_s": wall, "simulated_s": sim, "speedup": sim / wall}
+    return {"wall_s": wall, "simulated_s": sim, "speedup": sim / wall, "datagrams_per_sample": per}
 
 
 async def bench_lockstep_inprocess(flight_s: float) -> dict:
@@ -111,7 +120,8 @@ async def bench_lockstep_inprocess(flight_s: float) -> dict:
     await mock.start()
     try:
         c0 = time.process_time()
-        wall, sim = await _lockstep_peer(mock.address, int(flight_s * 1e6 / SAMPLE_US), mock.vehicle.hover_thrust)
+        wall, sim, _ = await _lockstep_peer(mock.address, int(flight_s * 1e6 / SAMPLE_US),
+                                            mock.vehicle.hover_thrust)
         cpu = time.process_time() - c0
     finally:
         await mock.stop()
@@ -166,22 +176,54 @@ def bench_micro() -> dict:
     for _ in range(n):
         p.step()
     step_us = (time.perf_counter() - t0) / n * 1e6
+    return {"physics_step_us": step_us, "codec": bench_codec()}
+
+
+def _best_us(fn, n: int = 20000, repeat: int = 5) -> float:
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / n * 1e6)
+    return best
+
+
+def bench_codec() -> dict:
+    """us per message, best of 5: pymavlink `msg.pack` / `parse_buffer` vs the lean codec's `pack` / `parse`."""
+    from offboard.link.codec import codec_for
+    codec = codec_for(mav)
     m = mav.MAVLink(None, 1, 1)
-    msg = m.odometry_encode(0, 1, 12, 0, 0, 0, (1, 0, 0, 0), 0, 0, 0, 0, 0, 0, [float("nan")] + [0.0] * 20,
-                            [float("nan")] + [0.0] * 20)
-    t0 = time.perf_counter()
-    for _ in range(n):
-        buf = msg.pack(m)
-    pack_us = (time.perf_counter() - t0) / n * 1e6
-    sat = m.set_attitude_target_encode(0, 1, 1, 7, (1, 0, 0, 0), 0, 0, 0, 0.5).pack(m)
+    nan21 = [math.nan] + [0.0] * 20
+    msgs = {"ATTITUDE_QUATERNION": m.attitude_quaternion_encode(1234, 0.9, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03),
+            "ODOMETRY": m.odometry_encode(1234000, 1, 12, 1.0, 2.0, -3.0, (0.9, 0.1, 0.2, 0.3), 0.1, 0.2, 0.3,
+                                          0.01, 0.02, 0.03, nan21, nan21, 0, 1, 100),
+            "LOCAL_POSITION_NED": m.local_position_ned_encode(1234, 1.0, 2.0, -3.0, 0.1, 0.2, 0.3),
+            "ATTITUDE": m.attitude_encode(1234, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03),
+            "SET_ATTITUDE_TARGET": m.set_attitude_target_encode(1234, 1, 1, 7, (0.9, 0.1, 0.2, 0.3), 0.0, 0.0,
+                                                                0.0, 0.5),
+            "TIMESYNC": m.timesync_encode(0, 123456789)}
     parser = mav.MAVLink(None, 255, 0)
     parser.robust_parsing = True
-    t0 = time.perf_counter()
-    for _ in range(n):
-        parser.parse_buffer(sat)
-    parse_us = (time.perf_counter() - t0) / n * 1e6
-    return {"physics_step_us": step_us, "pack_odometry_us": pack_us, "parse_set_attitude_target_us": parse_us,
-            "odometry_bytes": len(buf)}
+
+    def pymavlink_parse(data: bytes) -> None:
+        parser.buf = bytearray()
+        parser.buf_index = 0
+        parser.parse_buffer(data)
+
+    out = {}
+    for name, msg in msgs.items():
+        buf = msg.pack(m)
+        assert codec.pack(msg, m) == buf
+        out[name] = {"bytes": len(buf), "pack_pymavlink_us": _best_us(lambda: msg.pack(m)),
+                     "pack_lean_us": _best_us(lambda: codec.pack(msg, m)),
+                     "parse_pymavlink_us": _best_us(lambda: pymavlink_parse(buf)),
+                     "parse_lean_us": _best_us(lambda: codec.parse(buf, parser))}
+    sample = msgs["ATTITUDE_QUATERNION"].pack(m) + msgs["LOCAL_POSITION_NED"].pack(m)
+    out["sample datagram (ATTITUDE_QUATERNION + LOCAL_POSITION_NED)"] = {
+        "bytes": len(sample), "parse_pymavlink_us": _best_us(lambda: pymavlink_parse(sample)),
+        "parse_lean_us": _best_us(lambda: codec.parse(sample, parser))}
+    return out
 
 
 async def main_async(args) -> dict:
@@ -189,17 +231,21 @@ async def main_async(args) -> dict:
     from mock_autopilot.server import DEFAULT_VEHICLE
     hover = load_vehicle(DEFAULT_VEHICLE).hover_thrust
     res = {"micro": bench_micro()}
-    print(f"micro: physics step {res['micro']['physics_step_us']:.1f} us, pack ODOMETRY "
-          f"{res['micro']['pack_odometry_us']:.1f} us, parse SET_ATTITUDE_TARGET "
-          f"{res['micro']['parse_set_attitude_target_us']:.1f} us", flush=True)
+    print(f"micro: physics step {res['micro']['physics_step_us']:.1f} us; us per message, pymavlink -> lean "
+          f"codec:", flush=True)
+    for name, r in res["micro"]["codec"].items():
+        pack = (f"pack {r['pack_pymavlink_us']:.1f} -> {r['pack_lean_us']:.1f}, " if "pack_lean_us" in r else "")
+        print(f"  {name} ({r['bytes']} B): {pack}parse {r['parse_pymavlink_us']:.1f} -> {r['parse_lean_us']:.1f}",
+              flush=True)
     res["lockstep_subprocess"] = await bench_lockstep_subprocess(args.flight_s, hover)
     r = res["lockstep_subprocess"]
     print(f"lockstep (mock in its own process): {r['simulated_s']:.1f} s simulated in {r['wall_s']:.2f} s wall "
-          f"-> {r['speedup']:.1f}x real time (250 Hz samples, 1 kHz physics)", flush=True)
+          f"-> {r['speedup']:.1f}x real time (250 Hz samples, 1 kHz physics), {r['datagrams_per_sample']:.2f} "
+          f"datagrams per sample", flush=True)
     res["lockstep_subprocess_lean"] = await bench_lockstep_subprocess(args.flight_s, hover, LEAN)
     r = res["lockstep_subprocess_lean"]
-    print(f"lockstep, peer turns off ATTITUDE, GLOBAL_POSITION_INT, DEBUG_VECT, ALTITUDE: {r['speedup']:.1f}x",
-          flush=True)
+    print(f"lockstep, peer turns off ATTITUDE, GLOBAL_POSITION_INT, DEBUG_VECT, ALTITUDE: {r['speedup']:.1f}x, "
+          f"{r['datagrams_per_sample']:.2f} datagrams per sample", flush=True)
     res["lockstep_inprocess"] = await bench_lockstep_inprocess(args.flight_s)
     r = res["lockstep_inprocess"]
     print(f"lockstep (mock and peer in one process): {r['speedup']:.1f}x real time, "

@@ -95,6 +95,8 @@ class Streams:
         self._snap: list | None = None               # plant state read once per run (see _state)
         self._in_run = False
         self._cos_lat = math.cos(math.radians(server.options.home_lat_deg))
+        self._active: list = []
+        self._activate()
 
     def _state(self) -> list:
         """The plant's state vector now as Python floats (indices dynamics.X_*): one read per `run` instead of
@@ -119,24 +121,30 @@ class Streams:
 
     def _run(self) -> None:
         t = self._srv.t_us
-        streams = self.table
-        lpn = streams[MSG_LPN]
-        sampling = lpn[0] > 0
-        if sampling and t >= lpn[1]:
-            due = lpn[1]
-            lpn[1] = due + lpn[0] if due + lpn[0] > t else t + lpn[0]
-            self.emit_sample()
+        lpn = self.table[MSG_LPN]
         nxt = 1 << 62
-        for msg_id, st in streams.items():
-            interval, due = st
-            if interval <= 0:
-                continue
-            if t >= due and not (sampling and msg_id == MSG_ODOM):
-                st[1] = due + interval if due + interval > t else t + interval
-                self.emitters[msg_id]()
-            if st[1] < nxt:
-                nxt = st[1]
+        if lpn[0] > 0:
+            if t >= lpn[1]:
+                due = lpn[1]
+                lpn[1] = due + lpn[0] if due + lpn[0] > t else t + lpn[0]
+                self.emit_sample()
+            nxt = lpn[1]
+        for st, emit in self._active:
+            due = st[1]
+            if t >= due:
+                interval = st[0]
+                due = st[1] = due + interval if due + interval > t else t + interval
+                emit()
+            if due < nxt:
+                nxt = due
         self.next_due_us = nxt
+
+    def _activate(self) -> None:
+        """The streams `_run` loops over: on, not the sample's own, not ODOMETRY while samples stream (it goes in
+        them), in table order."""
+        sampling = self.table[MSG_LPN][0] > 0
+        self._active = [(st, self.emitters[m]) for m, st in self.table.items()
+                        if st[0] > 0 and m != MSG_LPN and not (sampling and m == MSG_ODOM)]
 
     def set_interval(self, msg_id: int, interval_us: float) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, > 0 interval in us. Returns MAV_RESULT."""
@@ -156,6 +164,7 @@ class Streams:
         st[1] = self._srv.t_us + st[0]
         if st[0] > 0:
             self.next_due_us = min(self.next_due_us, st[1])
+        self._activate()
         return mav.MAV_RESULT_ACCEPTED
 
     def emit_heartbeat(self) -> None:
