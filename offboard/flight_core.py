@@ -394,6 +394,7 @@ class FlightCore:
         self.bad_samples = 0
         self._att_msg = None                 # the attitude setpoint message, reused tick after tick
         self._next: Optional[tuple] = None   # (phase, phase_t0, plan version, tau, reference) made by prepare()
+        self._output = self.ms.output
 
     def hold(self, t_s: float, reason: str) -> TickResult:
         """A bad state sample at t_s: the last good setpoint again, stamped t_s (so a lockstep autopilot moves on),
@@ -540,16 +541,17 @@ class FlightCore:
         res.out = out
         t_ms = int(round(t * 1000))
         thrust = out.thrust_normalized
-        if self.ms.output == "torque":
-            tn = out.torque_frd_n_m / self._max_torque
-            res.message = self.autopilot.torque_setpoint(t_ms, self.target, tn, thrust)
-            res.setpoint = (math.nan,) * 4 + (thrust,) + (math.nan,) * 3 + tuple(float(v) for v in tn)
-        elif self.ms.output == "rates":
-            rates = attitude_to_rates(state.quaternion, out.attitude_sp, self._gain)
-            res.message = self.autopilot.rates_setpoint(t_ms, self.target, rates, thrust)
-            res.setpoint = (math.nan,) * 4 + (thrust,) + tuple(float(v) for v in rates) + (math.nan,) * 3
-        else:
+        output = self._output
+        if output == "attitude":
             q = out.attitude_sp_tuple            # the output's float tuple (no array round trip)
             res.message = self._attitude_message(t_ms, q, thrust)
             res.setpoint = (q[0], q[1], q[2], q[3], thrust) + _NAN6
+        elif output == "torque":
+            tn = out.torque_frd_n_m / self._max_torque
+            res.message = self.autopilot.torque_setpoint(t_ms, self.target, tn, thrust)
+            res.setpoint = (math.nan,) * 4 + (thrust,) + (math.nan,) * 3 + tuple(float(v) for v in tn)
+        else:                                    # rates
+            rates = attitude_to_rates(state.quaternion, out.attitude_sp, self._gain)
+            res.message = self.autopilot.rates_setpoint(t_ms, self.target, rates, thrust)
+            res.setpoint = (math.nan,) * 4 + (thrust,) + tuple(float(v) for v in rates) + (math.nan,) * 3
         return res
