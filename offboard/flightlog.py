@@ -10,9 +10,10 @@ while rows come, and on close. A reader (`read_log`) skips and counts a cut last
 process stays readable. The last column, `event`, is empty except on rows where something happened (a
 hand-over: why).
 
-Floats are written as %.9g, counters as integers. The control tick's rows (`FlightLog.write_fields`) are formatted
-by a compiled kernel (`format_fields`: the same bytes as Python's %.9g, about five times faster; a value it cannot
-place exactly, e.g. a rounding tie, sends the row to Python's formatting).
+Floats are written as %.9g, counters as integers. A control tick's row (`FlightLog.write_tick`) is computed from
+the state, reference and output (`tick_values`) and formatted (`format_fields`: the same bytes as Python's %.9g,
+several times faster) in one compiled call; a value the kernel cannot place exactly (a near-tie of the 9th digit)
+sends the row to Python's formatting, as do rows with an event.
 """
 from __future__ import annotations
 
@@ -48,9 +49,9 @@ TEXT_COLUMNS = frozenset(("phase", "controller", "output", "event"))
 _INT_COLUMNS = frozenset(["time_boot_ms"] + LINK)
 _ROW_FORMAT = ",".join("{}" if c in TEXT_COLUMNS else "{:d}" if c in _INT_COLUMNS else "{:.9g}"
                        for c in COLUMNS) + "\n"
-NUMERIC_COLUMNS = [c for c in COLUMNS if c not in TEXT_COLUMNS]     # `write_fields` order
+NUMERIC_COLUMNS = [c for c in COLUMNS if c not in TEXT_COLUMNS]     # `tick_values` order
 _TEXT_AT = [COLUMNS.index(c) for c in ("phase", "controller", "output")]
-assert _TEXT_AT == [4, 5, 6] and COLUMNS[-1] == "event"             # the layout write_fields assumes
+assert _TEXT_AT == [4, 5, 6] and COLUMNS[-1] == "event"             # the layout the row kernels assume
 _N_HEAD = _TEXT_AT[0]                      # numeric columns before the texts
 _N_NUMERIC = len(NUMERIC_COLUMNS)
 _IS_INT = np.array([c in _INT_COLUMNS for c in NUMERIC_COLUMNS], dtype=np.bool_)
@@ -110,10 +111,9 @@ class FlightLog:
                    phase: str, controller: str, output: str, event: str = "") -> None:
         """The row of a control tick (see `tick_values` for the arguments; `values` receives the numeric columns,
         `track[k]` the tracking row if k >= 0): computed and formatted by the compiled kernel; a row with an event,
-        or one the kernel cannot format exactly, is formatted by `write` (the same bytes)."""
-        if self._fd < 0:
-            return
-        if COMPILED and not event:
+        or one the kernel cannot format exactly, is formatted by `write` (the same bytes). Closed: values and the
+        tracking row only."""
+        if COMPILED and not event and self._fd >= 0:
             mid = self._mid.get((phase, controller, output))
             if mid is None:
                 mid = self._texts(phase, controller, output)
@@ -126,6 +126,8 @@ class FlightLog:
                 tick_values(values, *state, *ref, scalars, track, k)
         else:
             tick_values(values, *state, *ref, scalars, track, k)
+        if self._fd < 0:
+            return
         nums = values.tolist()
         for i in _INT_AT:                                    # counters were exact integers (< 2^53) as floats
             v = nums[i]
