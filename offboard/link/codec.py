@@ -15,7 +15,8 @@ CRC-16/MCRF4XX (what pymavlink itself uses when fastcrc is installed; a pure-Pyt
   MAVLink 2 trailing-zero truncation, CRC), or None when the message is not lean-packable (other id, signing on):
   the caller then uses pymavlink. Like pymavlink it leaves incrementing `mav.seq` to the caller; unlike it, it does
   not store the packed header / buffer back into `msg` (nobody reads them on the sending side). A field value out
-  of its type's range raises struct.error, as pymavlink's pack does.
+  of its type's range raises struct.error, as pymavlink's pack does. `pack_fields(msg_id, fields, ...)` packs
+  straight from the constructor's arguments, without making the message (the mock's per-tick streams).
 - `Codec.parse(data, parser)`: the list of messages `parser.parse_buffer(data)` would give for one datagram, or
   None. The lean path takes a datagram only if ALL of it is a run of complete, unsigned MAVLink 2 frames; a frame
   of a hot id must have a good CRC (it is decoded here, into the dialect's own message class with every attribute
@@ -90,8 +91,13 @@ class _Spec:
         self.wire_values, self.wire_from_fields, self.build = _generate(cls, self.lean_cls)
 
 
-def _payload(self):
-    return self._msgbuf[6:-2]        # what pymavlink's decode stores (it slices from 6 for MAVLink 2 too)
+class _Payload:
+    """`_payload` of a decoded message, read from its frame when asked: what pymavlink's decode stores (it slices
+    from 6 for MAVLink 2 too). A non-data descriptor, so pymavlink's `_pack` can still assign one (re-sending a
+    received message)."""
+
+    def __get__(self, obj, cls=None):
+        return self if obj is None else obj._msgbuf[6:-2]
 
 
 def _lean_class(cls):
@@ -101,7 +107,7 @@ def _lean_class(cls):
     return type(cls.__name__, (cls,), {
         "__module__": cls.__module__, "__doc__": cls.__doc__, "_fieldnames": cls.fieldnames, "_type": cls.msgname,
         "_signed": False, "_link_id": None, "_instances": None, "_instance_field": cls.instance_field,
-        "_instance_offset": cls.instance_offset, "_payload": property(_payload)})
+        "_instance_offset": cls.instance_offset, "_payload": _Payload()})
 
 
 def _generate(cls, lean_cls):

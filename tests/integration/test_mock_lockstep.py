@@ -1,4 +1,5 @@
-"""Lockstep: a minimal pymavlink peer answers every state sample; two runs with one seed give the same log."""
+"""Lockstep: a minimal pymavlink peer answers every state sample; two runs with one seed give the same log; a tick is
+one datagram (the sample and what the steps before it emitted, clock.py 1.)."""
 from __future__ import annotations
 
 import asyncio
@@ -151,3 +152,91 @@ async def test_lockstep_free_runs_without_answers_and_recovers():
         peer.close()
     finally:
         await mock.stop()
+
+
+class DatagramPeer(Peer):
+    """Also keeps each datagram's messages (type, stamp) as one group."""
+
+    def __init__(self, *a, **kw) -> None:
+        super().__init__(*a, **kw)
+        self.datagrams: list[list] = []
+
+    def datagram_received(self, data, addr) -> None:
+        n = len(self.msgs)
+        super().datagram_received(data, addr)
+        self.datagrams.append([(m.get_type(), getattr(m, "time_boot_ms", getattr(m, "time_usec", 0) // 1000))
+                               for m in self.msgs[n:]])
+
+
+async def test_lockstep_sample_is_one_datagram_and_odometry_keeps_its_rate():
+    """Packetising (clock.py 1.): a tick is one datagram holding the sample (ATTITUDE_QUATERNION and
+    LOCAL_POSITION_NED of one stamp, once each) and what the steps since the previous sample emitted; ODOMETRY,
+    not asked for, streams at PX4's 30 Hz, only inside samples and with their stamp."""
+    mock = MockAutopilot(MockOptions(bind=("127.0.0.1", 0), remote=None, lockstep=True, seed=1))
+    await mock.start()
+    try:
+        peer = await DatagramPeer.open(mock.address)
+        n = 500
+        done = asyncio.get_running_loop().create_future()
+        state = {"k": 0, "last": -1}
+
+        def on(m):
+            if m.get_type() != "LOCAL_POSITION_NED" or m.time_boot_ms <= state["last"]:
+                return
+            state["last"] = m.time_boot_ms
+            if state["k"] == 0:
+                peer.send(peer.mav.command_long_encode(1, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                       mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, SAMPLE_US, 0, 0, 0,
+                                                       0, 0))
+            state["k"] += 1
+            peer.send(peer.attitude_target(0.2, t_ms=m.time_boot_ms))
+            if state["k"] >= n and not done.done():
+                done.set_result(None)
+        peer.on_message = on
+        peer.send(peer.mav.heartbeat_encode(mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+        await asyncio.wait_for(done, 30)
+        peer.close()
+    finally:
+        await mock.stop()
+    samples = [d for d in peer.datagrams if any(t == "LOCAL_POSITION_NED" for t, _ in d)]
+    assert len(samples) >= n
+    odometry = 0
+    for d in samples[2:]:                                 # after the first (t = 0) and the interval change
+        kinds = [t for t, _ in d]
+        stamp = [s for t, s in d if t == "LOCAL_POSITION_NED"][0]
+        assert kinds.count("LOCAL_POSITION_NED") == 1 and kinds.count("ATTITUDE_QUATERNION") == 1, d
+        assert all(s == stamp for t, s in d if t in ("ATTITUDE_QUATERNION", "ODOMETRY")), d
+        odometry += kinds.count("ODOMETRY")
+    assert not any("ODOMETRY" in [t for t, _ in d] for d in peer.datagrams if d not in samples)
+    span_s = (samples[-1][-1][1] - samples[2][-1][1]) / 1000.0
+    assert abs(odometry / span_s - 30.0) < 2.0, (odometry, span_s)
+    # a tick is one datagram: the COMMAND_ACK and the t = 0 streams are the only others
+    assert len(peer.datagrams) - len(samples) < 20, len(peer.datagrams) - len(samples)
+    assert mock.stats.tx_datagrams < mock.stats.tx / 2
+
+
+def test_a_long_batch_goes_out_in_whole_packets_of_at_most_an_mtu():
+    from mock_autopilot.server import MAX_DATAGRAM_BYTES
+    mock = MockAutopilot(MockOptions(bind=("127.0.0.1", 0), remote=("127.0.0.1", 9), lockstep=True))
+    sent = []
+
+    class Sink:
+        def sendto(self, data, addr):
+            sent.append(bytes(data))
+    mock._transport = Sink()
+    opened = mock._open_batch()
+    assert opened
+    for k in range(40):                                   # chunked STATUSTEXTs: ~60 packets, several kB
+        mock.commander.say(6, f"text number {k} " + "x" * 60)
+    mock._flush_outbox()
+    mock._close_batch(opened)
+    assert len(sent) > 2 and all(len(d) <= MAX_DATAGRAM_BYTES for d in sent)
+    parser = mav.MAVLink(None)
+    parser.robust_parsing = True
+    texts = []
+    for d in sent:
+        msgs = parser.parse_buffer(d)
+        assert msgs and parser.buf_len() == 0 and all(m.get_type() == "STATUSTEXT" for m in msgs)
+        texts += msgs
+    assert len(texts) == mock.stats.tx == 80 and mock.stats.tx_datagrams == len(sent)
+    assert [m.get_seq() for m in texts] == [k & 0xFF for k in range(80)]

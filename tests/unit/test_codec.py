@@ -288,3 +288,21 @@ def test_offboard_link_counts_fuzz_exactly_as_pymavlink_alone():
     assert results[0][0] == results[1][0]
     assert results[0][1] == results[1][1]
     assert results[0][0]["dg_ok"] > 1000 and results[0][0]["dg_bad"] > 1000
+
+
+def test_a_decoded_message_can_be_packed_again():
+    """A relay may re-send what it parsed: pymavlink's pack works on a lean-decoded message."""
+    data = _sample_datagram()
+    sender = mav.MAVLink(None, 1, 1)
+    for m in codec_for(mav).parse(data, _parser()):
+        sender.seq = m.get_seq()
+        again = m.pack(sender)
+        assert again == bytes(m.get_msgbuf()) and m.get_payload() == again[10:-2]
+
+
+def test_pure_python_crc_is_fastcrc():
+    from offboard.link.codec import _crc_py
+    rng = random.Random(3)
+    for n in (0, 1, 7, 44, 245):
+        data = bytes(rng.getrandbits(8) for _ in range(n))
+        assert _crc_py(data) == crc16(data) and _crc_py(b"\x05", _crc_py(data)) == crc16(b"\x05", crc16(data))
