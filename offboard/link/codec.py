@@ -38,6 +38,7 @@ try:
 except ImportError:                                   # pragma: no cover - fastcrc is a pymavlink extra
     _mcrf4xx = None
 
+_CRC = struct.Struct("<H")
 MARKER_V2 = 0xFD
 HEADER_LEN_V2 = 10
 CRC_LEN = 2
@@ -186,8 +187,7 @@ class Codec:
         payload = spec.unpacker.pack(*values)
         p = payload.rstrip(b"\x00") or payload[:1]          # MAVLink 2 truncation, at least one byte (pymavlink)
         body = bytes((len(p), 0, 0, seq, src_system, src_component)) + spec.id_bytes + p
-        crc = crc16(spec.extra, crc16(body))
-        return b"\xfd" + body + bytes((crc & 0xFF, crc >> 8))
+        return b"".join((b"\xfd", body, _CRC.pack(crc16(spec.extra, crc16(body)))))
 
     # --- parsing ----------------------------------------------------------------------------------------------
 
