@@ -194,11 +194,11 @@ def _fmt(v) -> str:
 @njit
 def format_fields(values, is_int, gap: int, mid, out) -> int:
     """values[i] as %.9g (is_int[i]: as an integer), comma separated, with the bytes `mid` as the field between
-    values[gap - 1] and values[gap], written into `out` (uint8, large enough). Returns the bytes written, or -1 if a value needs Python's formatting (the caller then formats the row): a
-    rounding tie or a near-tie of the 9th digit, a magnitude beyond 1e+-36 (outside exact scaling by a power of
-    ten), or an integer column holding a non-integer. The digits are those of the correctly rounded value: the
-    scaled value (< 1e9, at most two roundings, error < 3e-7) decides the 9th digit unless it is within 1e-6 of
-    a tie."""
+    values[gap - 1] and values[gap], written into `out` (uint8, large enough). Returns the bytes written, or -1 if
+    a value needs Python's formatting (the caller then formats the row): a rounding tie or near-tie of the 9th
+    digit, a magnitude outside about 1e-36 .. 1e31 (exact scaling by powers of ten), or an integer column holding
+    a non-integer. The digits are those of the correctly rounded value: the scaled value (< 1e9, at most two
+    roundings, error < 3e-7) decides the 9th digit unless it is within 1e-6 of a tie."""
     n = 0
     p10 = _POW10
     digits = np.empty(24, dtype=np.uint8)
