@@ -12,7 +12,8 @@ Within one stream, jitter never reorders (release = max(own time, previous relea
 `reorder` does. Blackout and loss are decided at entry: a datagram already in flight when a blackout starts
 is still delivered.
 
-Determinism: every stream (the caller uses direction + message id, plus a tag for wall-clock-triggered traffic)
+Determinism: every stream (the caller uses direction + a message id: of the datagram's first message, or
+LOCAL_POSITION_NED for a datagram holding a state sample; plus a tag for wall-clock-triggered traffic)
 has its own random generator seeded from (seed, direction, stream) and draws exactly four numbers per datagram
 whatever the settings. So the decisions for one message type do not depend on how other types interleave
 (e.g. a peer's wall-clock heartbeats cannot shift the fate of its setpoints), and turning one fault on or off
