@@ -19,6 +19,8 @@ import math
 import signal
 import sys
 
+from offboard import aio
+
 USAGE_EXIT = 2
 
 
@@ -180,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         options = options_from_args(argv)
         from .server import MockAutopilot   # noqa: F401  (import errors surface here, not mid-run)
-        return asyncio.run(_main_async(options))
+        return aio.run(_main_async(options))
     except ConfigError as exc:
         print(f"mock-autopilot: error: {exc}", file=sys.stderr)
         return USAGE_EXIT

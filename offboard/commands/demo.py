@@ -14,6 +14,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from .. import aio
 from ..paths import bundled_config
 from ..build import build_controller, build_trajectory, check_feasible
 from ..flight import FlightRunner
@@ -101,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     results, runs = [], []
     for law in laws:
         t0 = time.monotonic()
-        res = asyncio.run(fly_on_mock(scenario, law, log_dir / f"demo_{law}.csv"))
+        res = aio.run(fly_on_mock(scenario, law, log_dir / f"demo_{law}.csv"))
         dt = time.monotonic() - t0
         if res.code != 0 or res.series is None:
             print(f"offboard: demo flight with {law} failed: {res.message}")

@@ -7,12 +7,12 @@ safety limit); 130 / 143 interrupted (SIGINT / SIGTERM; the vehicle was told to 
 from __future__ import annotations
 
 import argparse
-import asyncio
 import json
 import sys
 from pathlib import Path
 from typing import Callable, Optional
 
+from .. import aio
 from ..build import build_controller, build_trajectory, check_feasible
 from ..config import ConfigError, resolve_path
 from ..flight import FlightResult, FlightRunner
@@ -61,7 +61,7 @@ def fly(mission: Mission, connect: Optional[str] = None, log_path: Optional[str]
         say: Callable[[str], None] = print, install_signals: bool = True,
         latency_ns: Optional[list] = None, signing=None) -> FlightResult:
     """Fly a loaded mission in a new event loop (blocking)."""
-    return asyncio.run(fly_async(mission, connect, log_path, say, install_signals, latency_ns, signing))
+    return aio.run(fly_async(mission, connect, log_path, say, install_signals, latency_ns, signing))
 
 
 async def fly_async(mission: Mission, connect: Optional[str] = None, log_path: Optional[str] = None,
