@@ -15,7 +15,6 @@ Writes bench/results_loop.json. Never gated in CI; numbers depend on the machine
 from __future__ import annotations
 
 import argparse
-import asyncio
 import json
 import os
 import platform
@@ -31,6 +30,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from offboard import aio  # noqa: E402
 from offboard.commands.fly import fly_async  # noqa: E402
 from offboard.flightlog import read_log  # noqa: E402
 from offboard.settings import load_mission  # noqa: E402
@@ -77,8 +77,8 @@ def main() -> int:
     latency: list[int] = []
     try:
         t0 = time.monotonic()
-        res = asyncio.run(fly_async(mission, connect=f"udpout://127.0.0.1:{port}", say=lambda s: None,
-                                    install_signals=False, latency_ns=latency))
+        res = aio.run(fly_async(mission, connect=f"udpout://127.0.0.1:{port}", say=lambda s: None,
+                                install_signals=False, latency_ns=latency))   # the program's event loop
         wall = time.monotonic() - t0
     finally:
         proc.terminate()
