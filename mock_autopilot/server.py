@@ -54,6 +54,7 @@ from .streams import MSG_LPN, Streams
 
 DEFAULT_VEHICLE = bundled_config("vehicles/x500.yaml")     # ./configs, the checkout, or the installed share
 WALL_TICK_S = 0.002            # real-time mode: wall period of the stepping loop
+_TICK_US = int(TICK_S * 1e6)   # commander tick
 LOCKSTEP_MAX_SKIPS = 3         # lockstep under faults: unanswered delivered samples skipped before free-running
 STATUSTEXT_LEN = 50
 MAX_DATAGRAM_BYTES = 1472      # lockstep packetising: at most one Ethernet MTU of MAVLink packets per datagram
@@ -410,21 +411,28 @@ class MockAutopilot:
         into the open batch)."""
         plant_step = self.plant.step
         streams = self.streams
+        commander = self.commander
         dt = self._dt_us
+        last = (1 << 62) if target_us is None else target_us - dt      # the last t_us a step may start from
         self._sample_emitted = False
-        while target_us is None or self.t_us + dt <= target_us:
+        t = self.t_us
+        while t <= last:
             plant_step()
-            t = self.t_us = self.t_us + dt
+            t += dt
+            self.t_us = t
+            acted = False                         # a sample can only go out through the releases or the streams
             if t >= self._next_release_us:
                 self._release_due()               # delayed datagrams first: a setpoint due now acts now
+                acted = True
             if t >= self._next_tick_us:
-                self._next_tick_us += int(TICK_S * 1e6)
-                self.commander.tick(t * 1e-6)
-                if self.commander.outbox:
+                self._next_tick_us += _TICK_US
+                commander.tick(t * 1e-6)
+                if commander.outbox:
                     self._flush_outbox()
             if t >= streams.next_due_us:
                 streams.run()
-            if stop_at_sample and (self._sample_sent or self._sample_emitted):
+                acted = True
+            if acted and stop_at_sample and (self._sample_sent or self._sample_emitted):
                 return False
         return True
 
