@@ -7,7 +7,12 @@ tick) it reports the wall time of the 30 s tracking phase (the issue-6 target: <
 the whole flight, and the CPU seconds of each process. Prints a line per run and writes
 bench/results_lockstep_loop.json. Never gated in CI.
 
-    python bench/bench_lockstep_loop.py [--runs 3] [--rate-hz 250] [--law smc_do]
+    python bench/bench_lockstep_loop.py [--runs 3] [--rate-hz 250] [--law smc_do] [--pin]
+
+The two processes hand the turn to each other once per sample; on a 2-core machine Linux sometimes runs both on
+one core (then nothing overlaps: ~2.5 s here) and sometimes on two (~1.8 s). `--pin` puts the mock on CPU 0 and
+the offboard program on CPU 1 (taskset's job, done with os.sched_setaffinity) to measure the second case on
+purpose; it writes bench/results_lockstep_loop_pinned.json.
 """
 from __future__ import annotations
 
@@ -73,10 +78,18 @@ def _tracking_span(log_path: Path) -> dict:
             "flight_simulated_s": float(last["t_s"]) - float(first["t_s"]), "log_rows": rows}
 
 
-def run_once(law: str, rate_hz: float, work: Path) -> dict:
+def _on_cpu(cpu: int | None):
+    """preexec_fn pinning the child to one CPU (None: leave it to the scheduler)."""
+    if cpu is None or not hasattr(os, "sched_setaffinity"):
+        return None
+    n = os.cpu_count() or 1
+    return lambda: os.sched_setaffinity(0, {cpu % n})
+
+
+def run_once(law: str, rate_hz: float, work: Path, pin: bool = False) -> dict:
     mock = subprocess.Popen([sys.executable, "-m", "mock_autopilot", "--lockstep", "--scenario", str(SCENARIO),
                              "--bind", "127.0.0.1:0", "--no-remote"], cwd=str(ROOT), stdout=subprocess.PIPE,
-                            text=True)
+                            text=True, preexec_fn=_on_cpu(0 if pin else None))
     try:
         port = int(mock.stdout.readline().rsplit(":", 1)[1])
         log = work / f"lockstep_{law}.csv"
@@ -86,7 +99,8 @@ def run_once(law: str, rate_hz: float, work: Path) -> dict:
                                           trajectory=json.dumps(trajectory)))
         t0 = time.perf_counter()
         fly = subprocess.Popen([sys.executable, "-m", "offboard", "fly", str(mission), "--json",
-                                str(work / "metrics.json")], cwd=str(ROOT), stdout=subprocess.PIPE, text=True)
+                                str(work / "metrics.json")], cwd=str(ROOT), stdout=subprocess.PIPE, text=True,
+                               preexec_fn=_on_cpu(1 if pin else None))
         out, _ = fly.communicate(timeout=600)
         wall = time.perf_counter() - t0
         offboard_cpu = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -98,7 +112,7 @@ def run_once(law: str, rate_hz: float, work: Path) -> dict:
         mock.communicate(timeout=30)
     span = _tracking_span(log)
     metrics = json.loads((work / "metrics.json").read_text())
-    res = {"law": law, "rate_hz": rate_hz, "process_wall_s": wall, **span,
+    res = {"law": law, "rate_hz": rate_hz, "pinned": pin, "process_wall_s": wall, **span,
            "speedup_tracking": span["tracking_simulated_s"] / span["tracking_wall_s"],
            "mock_cpu_s": mock_cpu, "offboard_children_cpu_s": offboard_cpu.ru_utime + offboard_cpu.ru_stime,
            "rmse_position_after_5s_m": _first(metrics, "rmse_position_after_5s_m")}
@@ -121,11 +135,12 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--rate-hz", type=float, default=250.0)
     ap.add_argument("--law", default="smc_do")
+    ap.add_argument("--pin", action="store_true", help="mock on CPU 0, offboard on CPU 1")
     args = ap.parse_args()
     runs = []
     with tempfile.TemporaryDirectory(prefix="bench-lockstep-") as tmp:
         for i in range(args.runs):
-            r = run_once(args.law, args.rate_hz, Path(tmp))
+            r = run_once(args.law, args.rate_hz, Path(tmp), args.pin)
             runs.append(r)
             print(f"run {i + 1}: 30 s spiral ({r['tracking_simulated_s']:.2f} s simulated) in "
                   f"{r['tracking_wall_s']:.2f} s wall -> {r['speedup_tracking']:.1f}x real time; whole flight "
@@ -138,8 +153,8 @@ def main() -> int:
           f"speed-up best {30.0 / best:.1f}x, median {30.0 / median:.1f}x")
     doc = {"runs": runs, "tracking_wall_s_best": best, "tracking_wall_s_median": median,
            "config": {"scenario": str(SCENARIO.relative_to(ROOT)), "rate_hz": args.rate_hz, "law": args.law,
-                      "physics_hz": 1000, "python": sys.version.split()[0], "cpu_count": os.cpu_count()}}
-    out = Path(__file__).with_name("results_lockstep_loop.json")
+                      "physics_hz": 1000, "pinned": args.pin, "python": sys.version.split()[0], "cpu_count": os.cpu_count()}}
+    out = Path(__file__).with_name("results_lockstep_loop_pinned.json" if args.pin else "results_lockstep_loop.json")
     out.write_text(json.dumps(doc, indent=2) + "\n")
     print(f"wrote {out}")
     return 0

@@ -23,7 +23,11 @@ BENCHES = [
     ("batch", ["bench_batch.py"], []),
     ("mock", ["bench_mock.py"], []),
     ("loop_latency", ["bench_loop_latency.py"], ["--duration-s", "15"]),
+    ("flight_tick", ["bench_flight_tick.py"], []),
+    ("lockstep_loop", ["bench_lockstep_loop.py"], ["--runs", "3"]),
+    ("lockstep_loop_pinned", ["bench_lockstep_loop.py"], ["--runs", "3", "--pin"]),
 ]
+RESULT_FILE = {"loop_latency": "loop", "lockstep_loop_pinned": "lockstep_loop_pinned"}
 
 
 def machine() -> dict:
@@ -50,7 +54,7 @@ def main() -> int:
         cmd = [sys.executable, str(HERE / script[0]), *([] if args.quick else extra)]
         print(f"== {name}: {' '.join(cmd[1:])}", flush=True)
         p = subprocess.run(cmd, cwd=HERE.parent)
-        result_file = HERE / f"results_{name if name != 'loop_latency' else 'loop'}.json"
+        result_file = HERE / f"results_{RESULT_FILE.get(name, name)}.json"
         if p.returncode != 0 or not result_file.exists():
             failed.append(name)
             continue
