@@ -7,7 +7,7 @@
 2. CPU per simulated second at --speed 1: the mock alone in its own process, hovering in Hold after a takeoff,
    default onboard streams sent to a UDP sink; CPU from /proc/PID/stat (user + system).
 3. Micro numbers: one physics step; packing and parsing each hot message (the ones of a lockstep tick) with
-   pymavlink and with the lean codec (offboard/link/codec.py), and one state-sample datagram.
+   pymavlink and with the lean codec (offboard/mavcodec.py), and one state-sample datagram.
 The lockstep runs also count the datagrams the peer received per state sample.
 
     python bench/bench_mock.py [--flight-s 30] [--cpu-wall-s 10]
@@ -191,7 +191,7 @@ def _best_us(fn, n: int = 20000, repeat: int = 5) -> float:
 
 def bench_codec() -> dict:
     """us per message, best of 5: pymavlink `msg.pack` / `parse_buffer` vs the lean codec's `pack` / `parse`."""
-    from offboard.link.codec import codec_for
+    from offboard.mavcodec import codec_for
     codec = codec_for(mav)
     m = mav.MAVLink(None, 1, 1)
     nan21 = [math.nan] + [0.0] * 20

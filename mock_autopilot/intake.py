@@ -15,7 +15,7 @@ Setpoints (accepted in OFFBOARD for PX4, GUIDED / GUIDED_NOGPS for ArduPilot):
   |vel| > 100 m/s, |acc| > 100 m/s^2, torque outside -1..1) are dropped and counted (`stats.setpoints_rejected`).
   In lockstep a setpoint's timestamp answers the state sample it was computed from (clock.py).
 
-Parsing: unsigned datagrams that are clean MAVLink 2 go through the lean codec (offboard/link/codec.py), which
+Parsing: unsigned datagrams that are clean MAVLink 2 go through the lean codec (offboard/mavcodec.py), which
 gives pymavlink's messages; everything else (signing on, MAVLink 1, anything malformed) through pymavlink.
 Malformed, truncated or wrong-CRC datagrams are dropped and counted per peer (`stats`), never raised. Every
 datagram handed to the parser lands in exactly one of stats.dgram_ok / dgram_bad / dgram_unknown (unknown

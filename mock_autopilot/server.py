@@ -9,7 +9,7 @@ MAVLink packet. All timestamps are SIMULATED time (see clock.py). Texts (command
 as STATUSTEXT; longer than 50 characters as MAVLink 2 STATUSTEXT chunks (as PX4). Real time: one message per
 datagram (as PX4). Lockstep: what a run of physics steps emits goes out as one datagram ending with the run's
 sample (ArduPilot-style packetising, clock.py 1.), so a lockstep tick is one datagram each way. Unsigned hot
-messages are packed and parsed by the lean codec (offboard/link/codec.py), everything else by pymavlink.
+messages are packed and parsed by the lean codec (offboard/mavcodec.py), everything else by pymavlink.
 
 Signing (`MockOptions.signing_key`, offboard/mavsign.py): everything sent is signed; received packets are
 checked in intake.py. The signing timestamp is persisted next to the key at start and stop.
@@ -39,7 +39,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import ardupilotmega as mav_ap
 from pymavlink.dialects.v20 import common as mav
 
-from offboard.link.codec import codec_for
+from offboard.mavcodec import codec_for
 from offboard.link.transport import tune_datagram_transport
 from offboard.mavsign import Signing, SigningStats
 from offboard.paths import bundled_config

@@ -27,7 +27,7 @@ from typing import Callable, Optional
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from .codec import codec_for
+from ..mavcodec import codec_for
 
 MessageHandler = Callable[[object, int], None]   # (message, receive time in perf_counter_ns)
 

@@ -1,4 +1,4 @@
-"""The lean MAVLink 2 codec (offboard/link/codec.py) against pymavlink: the same bytes when packing, the same messages
+"""The lean MAVLink 2 codec (offboard/mavcodec.py) against pymavlink: the same bytes when packing, the same messages
 (every attribute) when parsing, for every hot message and every message id of the dialect it can handle; anything
 it does not take (signed, MAVLink 1, bad CRC, truncated, garbage) returns None so the caller's pymavlink path
 decides, and the offboard link counts every fuzzed datagram exactly as with pymavlink alone."""
@@ -12,7 +12,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav_ap
 from pymavlink.dialects.v20 import common as mav
 
-from offboard.link.codec import HOT_IDS, Codec, codec_for, crc16, lean_ids
+from offboard.mavcodec import HOT_IDS, Codec, codec_for, crc16, lean_ids
 from offboard.link.transport import MavlinkLink, parse_url
 from offboard.mavsign import Signing
 
@@ -301,7 +301,7 @@ def test_a_decoded_message_can_be_packed_again():
 
 
 def test_pure_python_crc_is_fastcrc():
-    from offboard.link.codec import _crc_py
+    from offboard.mavcodec import _crc_py
     rng = random.Random(3)
     for n in (0, 1, 7, 44, 245):
         data = bytes(rng.getrandbits(8) for _ in range(n))
