@@ -14,6 +14,8 @@ from offboard.control import law
 from offboard.control.observer import DisturbanceObserver
 from offboard.control.types import VehicleState
 from offboard.jit import COMPILED
+
+from compiled_helpers import uncompiled
 from offboard.settings import load_scenario
 
 SCENARIO = "configs/scenarios/paper_spiral.yaml"
@@ -86,16 +88,6 @@ def run(ctrl, rows) -> tuple[np.ndarray, int]:
     return np.array(out), rejected
 
 
-def uncompiled(monkeypatch) -> None:
-    """Every compiled function of the kernel modules replaced, where the modules look it up, by its Python source."""
-    import numba
-    for name in KERNEL_MODULES:
-        module = sys.modules[name]
-        for attr, value in list(vars(module).items()):
-            if isinstance(value, numba.core.dispatcher.Dispatcher):
-                monkeypatch.setattr(module, attr, value.py_func)
-
-
 CASES = [("smc", "torque", "plain"), ("smc", "attitude", "plain"), ("smc_do", "torque", "plain"),
          ("smc_do", "attitude", "plain"), ("smc_do", "torque", "acceleration"), ("smc_do", "torque", "delay"),
          ("smc_do", "attitude", "channels")]
@@ -107,7 +99,7 @@ def test_compiled_tick_equals_the_python_source(monkeypatch, law_name, output, v
     rows = recorded_stream()
     compiled, rejected_c = run(controller(law_name, output, variant), rows)
     assert law.tick.signatures, "the tick ran uncompiled"
-    uncompiled(monkeypatch)
+    uncompiled(monkeypatch, KERNEL_MODULES)
     assert not hasattr(law.tick, "signatures")
     python, rejected_p = run(controller(law_name, output, variant), rows)
     assert rejected_c == rejected_p

@@ -3,7 +3,6 @@ every setpoint mode with every disturbance model (a Dryden noise-block refill in
 landed start, a touch-down and a rest on the ground."""
 import functools
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +13,8 @@ from mock_autopilot.disturbance import Disturbances
 from mock_autopilot.plant import Plant
 from offboard.frames import euler_to_quat
 from offboard.jit import COMPILED
+
+from compiled_helpers import uncompiled
 from offboard.settings import (DisturbanceSettings, DrydenSettings, GustSettings, SinusoidSettings,
                                load_vehicle)
 
@@ -77,16 +78,6 @@ def fly(on_step=None) -> np.ndarray:
     return np.array(rows)
 
 
-def uncompiled(monkeypatch) -> None:
-    """Every compiled function of the kernel modules replaced, where the modules look it up, by its Python source."""
-    import numba
-    for name in KERNEL_MODULES:
-        module = sys.modules[name]
-        for attr, value in list(vars(module).items()):
-            if isinstance(value, numba.core.dispatcher.Dispatcher):
-                monkeypatch.setattr(module, attr, value.py_func)
-
-
 pytestmark = pytest.mark.skipif(not COMPILED, reason="numba not installed or NUMBA_DISABLE_JIT set: nothing "
                                                      "compiled to compare")
 
@@ -129,7 +120,7 @@ def test_compiled_step_equals_its_python_source_step_by_step():
 def test_compiled_flight_equals_the_python_source(monkeypatch):
     compiled = fly()
     assert plant_module.plant_step.signatures
-    uncompiled(monkeypatch)
+    uncompiled(monkeypatch, KERNEL_MODULES)
     assert not hasattr(plant_module.plant_step, "signatures")
     python = fly()
     assert np.array_equal(np.isnan(compiled), np.isnan(python))   # NaN = axes not controlled (position mode)
