@@ -10,10 +10,9 @@ while rows come, and on close. A reader (`read_log`) skips and counts a cut last
 process stays readable. The last column, `event`, is empty except on rows where something happened (a
 hand-over: why).
 
-Floats are written as %.9g, counters as integers. A control tick's row (`FlightLog.write_tick`) is computed from
-the state, reference and output (`tick_values`) and formatted (`format_fields`: the same bytes as Python's %.9g,
-several times faster) in one compiled call; a value the kernel cannot place exactly (a near-tie of the 9th digit)
-sends the row to Python's formatting, as do rows with an event.
+Floats are written as %.9g, counters as integers. A control tick's numeric columns (`FlightLog.write_tick`) are
+computed from the state, reference and output in one compiled call (`tick_values`); Python formats the row. The
+flight writes it after the tick's setpoint is sent, off the lockstep critical path.
 """
 from __future__ import annotations
 
@@ -54,11 +53,7 @@ _TEXT_AT = [COLUMNS.index(c) for c in ("phase", "controller", "output")]
 assert _TEXT_AT == [4, 5, 6] and COLUMNS[-1] == "event"             # the layout the row kernels assume
 _N_HEAD = _TEXT_AT[0]                      # numeric columns before the texts
 _N_NUMERIC = len(NUMERIC_COLUMNS)
-_IS_INT = np.array([c in _INT_COLUMNS for c in NUMERIC_COLUMNS], dtype=np.bool_)
 _INT_AT = [i for i, c in enumerate(NUMERIC_COLUMNS) if c in _INT_COLUMNS]
-_POW10 = np.array([10.0 ** k for k in range(23)])      # exact doubles
-_PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode(), dtype=np.uint8).copy()
-_BUF_BYTES = 4096                          # 70 numbers of at most 17 characters + commas + the texts
 
 
 class FlightLog:
@@ -77,9 +72,6 @@ class FlightLog:
         self._dirty = False
         self.rows = 0
         self.syncs = 0
-        self._buf = np.empty(_BUF_BYTES, dtype=np.uint8)
-        self._view = memoryview(self._buf)
-        self._mid: dict[tuple, np.ndarray] = {}
         self._stop = threading.Event()
         self._syncer = threading.Thread(target=self._sync_loop, name="flightlog-fsync", daemon=True)
         self._syncer.start()
@@ -110,22 +102,9 @@ class FlightLog:
     def write_tick(self, values: np.ndarray, state: tuple, ref: tuple, scalars, track: np.ndarray, k: int,
                    phase: str, controller: str, output: str, event: str = "") -> None:
         """The row of a control tick (see `tick_values` for the arguments; `values` receives the numeric columns,
-        `track[k]` the tracking row if k >= 0): computed and formatted by the compiled kernel; a row with an event,
-        or one the kernel cannot format exactly, is formatted by `write` (the same bytes). Closed: values and the
-        tracking row only."""
-        if COMPILED and not event and self._fd >= 0:
-            mid = self._mid.get((phase, controller, output))
-            if mid is None:
-                mid = self._texts(phase, controller, output)
-            if mid is not None:
-                n = _tick_row(values, *state, *ref, scalars, track, k, mid, self._buf)
-                if n >= 0:
-                    self._emit(self._view[:n])
-                    return
-            else:
-                tick_values(values, *state, *ref, scalars, track, k)
-        else:
-            tick_values(values, *state, *ref, scalars, track, k)
+        `track[k]` the tracking row if k >= 0), computed by the compiled kernel and written by `write`. Closed:
+        values and the tracking row only."""
+        tick_values(values, *state, *ref, scalars, track, k)
         if self._fd < 0:
             return
         nums = values.tolist()
@@ -135,16 +114,8 @@ class FlightLog:
                 nums[i] = int(v)
         self.write(nums[:_N_HEAD] + [phase, controller, output] + nums[_N_HEAD:] + [event])
 
-    def _texts(self, phase, controller, output) -> "np.ndarray | None":
-        """The bytes of the text columns between the leading numbers and the rest (cached)."""
-        text = f"{phase},{controller},{output}".encode()
-        if len(text) > _BUF_BYTES // 4:
-            return None
-        mid = self._mid[(phase, controller, output)] = np.frombuffer(text, dtype=np.uint8)
-        return mid
-
     def _emit(self, data) -> None:
-        """One row (bytes or a buffer) to the file: one write() (more only if the kernel takes less)."""
+        """One row to the file: one write() (more only if the OS takes less)."""
         try:
             n = os.write(self._fd, data)
             while n < len(data):
@@ -189,162 +160,6 @@ def _fmt(v) -> str:
     if isinstance(v, str):
         return clean_text(v)
     return str(v)
-
-
-@njit
-def format_fields(values, is_int, gap: int, mid, out) -> int:
-    """values[i] as %.9g (is_int[i]: as an integer), comma separated, with the bytes `mid` as the field between
-    values[gap - 1] and values[gap], written into `out` (uint8, large enough). Returns the bytes written, or -1 if
-    a value needs Python's formatting (the caller then formats the row): a rounding tie or near-tie of the 9th
-    digit, a magnitude outside about 1e-36 .. 1e31 (exact scaling by powers of ten), or an integer column holding
-    a non-integer. The digits are those of the correctly rounded value: the scaled value (< 1e9, at most two
-    roundings, error < 3e-7) decides the 9th digit unless it is within 1e-6 of a tie."""
-    n = 0
-    p10 = _POW10
-    digits = np.empty(24, dtype=np.uint8)
-    for i in range(len(values)):
-        if i:
-            out[n] = 44                                   # ','
-            n += 1
-        if i == gap:
-            for j in range(len(mid)):
-                out[n] = mid[j]
-                n += 1
-            out[n] = 44
-            n += 1
-        x = values[i]
-        if is_int[i]:
-            if x != x or abs(x) > 9.0e15 or x != math.floor(x):
-                return -1
-            if x < 0.0:
-                out[n] = 45                               # '-'
-                n += 1
-                x = -x
-            u = np.uint64(x)
-            nd = 0
-            while True:
-                q = u // np.uint64(10)
-                digits[nd] = 48 + (u - q * np.uint64(10))
-                nd += 1
-                u = q
-                if u == 0:
-                    break
-            for j in range(nd):
-                out[n] = digits[nd - 1 - j]
-                n += 1
-            continue
-        if x != x:
-            out[n], out[n + 1], out[n + 2] = 110, 97, 110   # 'nan'
-            n += 3
-            continue
-        if x < 0.0 or (x == 0.0 and math.copysign(1.0, x) < 0.0):
-            out[n] = 45
-            n += 1
-            a = -x
-        else:
-            a = x
-        if a == 0.0:
-            out[n] = 48
-            n += 1
-            continue
-        if a == math.inf:
-            out[n], out[n + 1], out[n + 2] = 105, 110, 102  # 'inf'
-            n += 3
-            continue
-        # decimal exponent e of the 9-digit rounding: 1e8 <= a 10^(8 - e) < 1e9
-        b2 = math.frexp(a)[1]
-        e = int(math.floor((b2 - 1) * 0.30102999566398120))
-        y = 0.0
-        found = False
-        for _ in range(3):
-            k = 8 - e
-            if 0 <= k <= 22:
-                y = a * p10[k]
-            elif 22 < k <= 44:
-                y = a * p10[22] * p10[k - 22]
-            elif -22 <= k < 0:
-                y = a / p10[-k]
-            else:
-                return -1
-            if y < 1e8:
-                e -= 1
-            elif y >= 1e9:
-                e += 1
-            else:
-                found = True
-                break
-        if not found:
-            return -1
-        fl = math.floor(y)
-        frac = y - fl
-        if abs(frac - 0.5) < 1e-6:
-            return -1
-        m = np.uint64(fl)
-        if frac > 0.5:
-            m += np.uint64(1)
-        if m >= np.uint64(1000000000):                    # 999999999.6 -> 1.00000000e(e + 1)
-            m = np.uint64(100000000)
-            e += 1
-        hi = m // np.uint64(10)
-        digits[8] = 48 + (m - hi * np.uint64(10))
-        for j in range(4):                                # digits 0..7 in pairs
-            q = hi // np.uint64(100)
-            r = hi - q * np.uint64(100)
-            digits[7 - 2 * j] = _PAIRS[2 * r + 1]
-            digits[6 - 2 * j] = _PAIRS[2 * r]
-            hi = q
-        nd = 9
-        while nd > 1 and digits[nd - 1] == 48:            # %g drops trailing zeros
-            nd -= 1
-        if -4 <= e < 9:                                   # positional
-            if e >= 0:
-                for j in range(e + 1):
-                    out[n] = digits[j] if j < nd else 48
-                    n += 1
-                if nd > e + 1:
-                    out[n] = 46                           # '.'
-                    n += 1
-                    for j in range(e + 1, nd):
-                        out[n] = digits[j]
-                        n += 1
-            else:
-                out[n], out[n + 1] = 48, 46               # '0.'
-                n += 2
-                for j in range(-e - 1):
-                    out[n] = 48
-                    n += 1
-                for j in range(nd):
-                    out[n] = digits[j]
-                    n += 1
-        else:                                             # d.dddde+XX
-            out[n] = digits[0]
-            n += 1
-            if nd > 1:
-                out[n] = 46
-                n += 1
-                for j in range(1, nd):
-                    out[n] = digits[j]
-                    n += 1
-            out[n] = 101                                  # 'e'
-            out[n + 1] = 45 if e < 0 else 43
-            n += 2
-            ee = -e if e < 0 else e
-            if ee >= 100:
-                out[n] = 48 + ee // 100
-                n += 1
-            out[n], out[n + 1] = 48 + (ee // 10) % 10, 48 + ee % 10
-            n += 2
-    return n
-
-
-@njit
-def _format_row(values, mid, out) -> int:
-    """A row without an event: the numeric columns around the texts `mid`, then ",\n" (see format_fields)."""
-    n = format_fields(values, _IS_INT, _N_HEAD, mid, out)
-    if n >= 0:
-        out[n], out[n + 1] = 44, 10
-        n += 2
-    return n
 
 
 # tick_values: the `scalars` of a tick, in this order (numbers of values)
@@ -408,20 +223,12 @@ def tick_values(values, pos, vel, q, rates, ref_pos, ref_vel, scalars, track, k:
             row[15 + i] = scalars[11 + i]
 
 
-@njit
-def _tick_row(values, pos, vel, q, rates, ref_pos, ref_vel, scalars, track, k, mid, out) -> int:
-    """tick_values, then the row's bytes into out (see _format_row)."""
-    tick_values(values, pos, vel, q, rates, ref_pos, ref_vel, scalars, track, k)
-    return _format_row(values, mid, out)
-
-
 def warm_up() -> None:
-    """Compile the row kernels now (or load them from numba's cache), so that the first row does not wait."""
+    """Compile the row kernel now (or load them from numba's cache), so that the first row does not wait."""
     if COMPILED:
         v3 = np.zeros(3)
-        _tick_row(np.empty(_N_NUMERIC), v3, v3, np.array([1.0, 0.0, 0.0, 0.0]), v3, v3, v3,
-                  array("d", bytes(8 * N_SCALARS)), np.empty((1, TRACK_COLUMNS)), 0,
-                  np.frombuffer(b"-", dtype=np.uint8), np.empty(_BUF_BYTES, dtype=np.uint8))
+        tick_values(np.empty(_N_NUMERIC), v3, v3, np.array([1.0, 0.0, 0.0, 0.0]), v3, v3, v3,
+                    array("d", bytes(8 * N_SCALARS)), np.empty((1, TRACK_COLUMNS)), 0)
 
 
 def read_log(path: str | Path) -> tuple[dict[str, np.ndarray], list[str], int]:

@@ -11,7 +11,7 @@ from pymavlink.dialects.v20 import common as mav
 from offboard.commands.fly import prepare
 from offboard.flight_core import (LAND, PRESTREAM, TAKEOFF, TOUCHDOWN, TRACK, FlightCore, StateAssembler,
                                   StateCheck, check_limits, leg_speed)
-from offboard.flightlog import COLUMNS, NUMERIC_COLUMNS, FlightLog, format_fields, read_log
+from offboard.flightlog import COLUMNS, NUMERIC_COLUMNS, FlightLog, read_log
 from offboard.frames import euler_to_quat
 from offboard.control.types import VehicleState
 from offboard.link.autopilots import PX4, ArduPilot, attitude_to_rates, detect, result_name
@@ -219,44 +219,6 @@ def test_flight_log_fsyncs_in_the_background(tmp_path):
     cols, _, cut = read_log(tmp_path / "f.csv")
     assert cut == 0 and cols["x_m"][0] == 1.5 and cols["time_boot_ms"][0] == 12345678901
     assert math.isnan(cols["x_m"][1])
-
-
-def _python_fields(values, is_int):
-    return ",".join("{:d}".format(int(v)) if i else "{:.9g}".format(v) for v, i in zip(values, is_int))
-
-
-def test_row_kernel_writes_python_format():
-    """The compiled row formatter gives Python's %.9g (%d for counters) byte for byte, or -1 (Python formats the
-    row): a value within 1e-6 of a rounding tie of its 9th digit (a few in 10^6 for measured values; more often
-    for decimals with 10 digits, e.g. 12.34567895) or beyond 1e+-30."""
-    rng = np.random.default_rng(7)
-    special = [0.0, -0.0, 1.0, -1.0, 0.5, 1e-5, 9.9999999995e-5, 1e-4, 5e-5, 1e9, 999999999.4, 123456789.0, 1e8,
-               99999999.95, 0.1, 1 / 3, 2 / 3, 4.004, 1e22, 1e-22, 1e30, 1e-30, math.inf, -math.inf, math.nan]
-    measured = np.concatenate([rng.uniform(-1, 1, 4000) * 10.0 ** rng.uniform(-30, 30, 4000), rng.normal(0, 3, 4000),
-                               np.arange(4000) * 0.004])
-    decimals = [round(x, int(d)) for x, d in zip(rng.uniform(-100, 100, 4000), rng.integers(0, 12, 4000))]
-    out = np.empty(64, dtype=np.uint8)
-    no_text = np.frombuffer(b"", dtype=np.uint8)
-    is_float = np.zeros(1, dtype=np.bool_)
-    fallbacks = {"measured": 0, "decimals": 0}
-    for kind, values in (("measured", special + measured.tolist()), ("decimals", decimals)):
-        for v in values:
-            n = format_fields(np.array([v]), is_float, -1, no_text, out)
-            if n < 0:
-                fallbacks[kind] += 1
-                continue
-            assert out[:n].tobytes().decode() == "{:.9g}".format(v), v
-    assert fallbacks["measured"] <= 2 and fallbacks["decimals"] <= 100, fallbacks
-    for bad in (100000000.5, 999999999.5, 1e300, 5e-324):                 # a tie, out of range: Python's job
-        assert format_fields(np.array([bad]), is_float, -1, no_text, out) == -1
-    ints = [0, 1, 9, 10, 99, 100, 4004, 12345678901, 9 * 10 ** 15]
-    is_int = np.ones(len(ints) + 1, dtype=np.bool_)
-    buf = np.empty(400, dtype=np.uint8)
-    n = format_fields(np.array(ints[:3] + [2.5] + ints[3:], dtype=float), np.ones(len(ints) + 1, dtype=np.bool_), 3,
-                      np.frombuffer(b"x", dtype=np.uint8), buf)
-    assert n == -1                                                        # 2.5 in a counter column
-    n = format_fields(np.array(ints, dtype=float), is_int[:-1], 3, np.frombuffer(b"track,a", dtype=np.uint8), buf)
-    assert buf[:n].tobytes().decode() == "0,1,9,track,a,10,99,100,4004,12345678901,9000000000000000"
 
 
 def _expected_row(pos, vel, q, rates, ref, scal):
