@@ -26,7 +26,7 @@ from .control import (MIX_X_SAT_NEG, MIX_X_SAT_POS, POSC_X_VEL_INT, RATE_X_SAT_N
                       mix, position_control, rate_control, rate_reset)
 from .disturbance import Disturbances, disturbance_update
 from .dynamics import (X_ON_GROUND, X_POS_NED_M, X_QUAT, X_RATES_FRD_RAD_S, X_T_S, X_VEL_NED_M_S,
-                       QuadrotorDynamics, RigidBodyState, float3, rigid_body_step)
+                       QuadrotorDynamics, RigidBodyState, float3, float4, rigid_body_step)
 
 # setpoint modes (plant_step's mode argument)
 MODE_OFF, MODE_ATTITUDE, MODE_RATES, MODE_TORQUE, MODE_POSITION = 0, 1, 2, 3, 4
@@ -112,6 +112,20 @@ def plant_step(mode: int, dt_s: float, thrust_full_n: float, x: np.ndarray, dyn_
 
 
 @njit
+def plant_steps(n: int, mode: int, dt_s: float, thrust_full_n: float, x: np.ndarray, dyn_p: np.ndarray,
+                dyn_x: np.ndarray, att_p: np.ndarray, rate_p: np.ndarray, rate_x: np.ndarray, mix_p: np.ndarray,
+                mix_x: np.ndarray, pos_p: np.ndarray, pos_x: np.ndarray, dist_p: np.ndarray, dryden_x: np.ndarray,
+                noise: np.ndarray) -> int:
+    """Up to n `plant_step`s in one call (the mock steps from one event to the next: a kernel call costs more
+    than a step); the number done, fewer than n only when the Dryden noise block ran out (refill, go on)."""
+    for k in range(n):
+        if plant_step(mode, dt_s, thrust_full_n, x, dyn_p, dyn_x, att_p, rate_p, rate_x, mix_p, mix_x, pos_p, pos_x,
+                      dist_p, dryden_x, noise):
+            return k
+    return n
+
+
+@njit
 def _get3(v: np.ndarray, i: int) -> tuple[float, float, float]:
     return (v[i], v[i + 1], v[i + 2])
 
@@ -159,7 +173,9 @@ class Plant:
                              inputs.dryden_x, inputs.noise)
         self.set_motors_off()
         # load (the first time: compile) the step kernel now, on throwaway copies, so the first step does not stall
-        plant_step(*(a.copy() if isinstance(a, np.ndarray) else a for a in self._step_args))
+        copies = tuple(a.copy() if isinstance(a, np.ndarray) else a for a in self._step_args)
+        plant_step(*copies)
+        plant_steps(1, *copies)
 
     # --- setpoints -------------------------------------------------------------------------------------------------
 
@@ -182,18 +198,24 @@ class Plant:
                             body_rates_ff_frd: Sequence[float] | None = None) -> None:
         """Attitude (quaternion [w, x, y, z], FRD -> NED), normalized collective thrust, optional body-rate
         feed-forward (rad/s, FRD)."""
-        q = [float(v) for v in q_frd_to_ned]
-        n = math.sqrt(sum(v * v for v in q))
+        w, qx, qy, qz = float4(q_frd_to_ned)          # (scalar code: this runs for every lockstep answer)
+        n = math.sqrt(w * w + qx * qx + qy * qy + qz * qz)
         if not n > 0.0 or not math.isfinite(n):
             raise ValueError("q_frd_to_ned: zero or non-finite quaternion")
         self._enter("attitude")
         x = self.x
-        x[X_Q_SP:X_Q_SP + 4] = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+        x[X_Q_SP] = w / n
+        x[X_Q_SP + 1] = qx / n
+        x[X_Q_SP + 2] = qy / n
+        x[X_Q_SP + 3] = qz / n
         x[X_THRUST_NORM] = _clip01(thrust_norm)
         if body_rates_ff_frd is None:
             x[X_HAS_RATES_FF] = 0.0
         else:
-            x[X_RATES_FF_FRD:X_RATES_FF_FRD + 3] = float3(body_rates_ff_frd)
+            r, p, y = float3(body_rates_ff_frd)
+            x[X_RATES_FF_FRD] = r
+            x[X_RATES_FF_FRD + 1] = p
+            x[X_RATES_FF_FRD + 2] = y
             x[X_HAS_RATES_FF] = 1.0
 
     def set_rates_target(self, rates_frd_rad_s: Sequence[float], thrust_norm: float) -> None:
@@ -246,6 +268,13 @@ class Plant:
         """Advance one physics step: disturbances, inner loops, mixer, rigid body."""
         while plant_step(*self._step_args):
             self._refill_noise()   # the Dryden noise block ran out before anything moved: next block, again
+
+    def steps(self, n: int) -> None:
+        """Advance n physics steps in one compiled call: the same as n `step()` calls."""
+        while n > 0:
+            n -= plant_steps(n, *self._step_args)
+            if n > 0:
+                self._refill_noise()
 
     def run(self, duration_s: float) -> None:
         """Step for duration_s (whole physics steps)."""

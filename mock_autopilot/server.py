@@ -409,7 +409,7 @@ class MockAutopilot:
     def _step_to(self, target_us: int | None, stop_at_sample: bool) -> bool:
         """The physics loop; True if it reached target_us, False if it stopped at a sample (released, or emitted
         into the open batch)."""
-        plant_step = self.plant.step
+        plant_steps = self.plant.steps
         streams = self.streams
         commander = self.commander
         dt = self._dt_us
@@ -417,8 +417,12 @@ class MockAutopilot:
         self._sample_emitted = False
         t = self.t_us
         while t <= last:
-            plant_step()
-            t += dt
+            # nothing happens between events (a release, a commander tick, a stream due): step to the next one
+            # in one call (n steps, at least one, not past `last`)
+            nxt = min(self._next_release_us, self._next_tick_us, streams.next_due_us)
+            n = min(max(1, -((t - nxt) // dt)), (last - t) // dt + 1)
+            plant_steps(n)
+            t += n * dt
             self.t_us = t
             acted = False                         # a sample can only go out through the releases or the streams
             if t >= self._next_release_us:

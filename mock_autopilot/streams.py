@@ -48,7 +48,8 @@ STREAMS: list[tuple[str, int, float]] = [
 ]
 MSG_LPN, MSG_AQ, MSG_ODOM = (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
                              mav.MAVLINK_MSG_ID_ODOMETRY)
-MSG_ATT, MSG_GPI = mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+MSG_ATT, MSG_GPI, MSG_DEBUG_VECT = (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                                   mav.MAVLINK_MSG_ID_DEBUG_VECT)
 ONE_SHOT = {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
 
 _SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
@@ -272,19 +273,19 @@ class Streams:
     def emit_altitude(self) -> None:
         rel = -self._state()[_P + 2]
         amsl = self._srv.home[2] + rel
-        self._send(self._mav.altitude_encode(self._srv.t_us, amsl, amsl, rel, rel, math.nan, rel))
+        self._send_fields(mav.MAVLINK_MSG_ID_ALTITUDE, (self._srv.t_us, amsl, amsl, rel, rel, math.nan, rel))
 
     def emit_extended_sys_state(self) -> None:
-        self._send(self._mav.extended_sys_state_encode(mav.MAV_VTOL_STATE_MC, self.commander.landed_state))
+        self._send_fields(mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, (mav.MAV_VTOL_STATE_MC, self.commander.landed_state))
 
     def emit_sys_status(self) -> None:
         c = self.commander
         health = _SENSORS | (mav.MAV_SYS_STATUS_PREARM_CHECK if c.prearm_ok else 0)
         b = c.battery
-        self._send(self._mav.sys_status_encode(
+        self._send_fields(mav.MAVLINK_MSG_ID_SYS_STATUS, (
             _SENSORS | mav.MAV_SYS_STATUS_PREARM_CHECK, _SENSORS | mav.MAV_SYS_STATUS_PREARM_CHECK, health,
             100, int(b.voltage_v * 1000), int(b.current_a * 100), int(round(b.remaining * 100)),
-            0, 0, 0, 0, 0, 0))
+            0, 0, 0, 0, 0, 0, 0, 0, 0))                    # the last three: the MAVLink 2 extension fields
 
     def emit_home_position(self) -> None:
         lat0, lon0, alt0 = self._srv.home
@@ -303,8 +304,8 @@ class Streams:
     def emit_debug_vect(self) -> None:
         fx, fy, fz = (float(v) for v in self.plant.disturbance_force_ned_n)
         tx, ty, tz = (float(v) for v in self.plant.disturbance_torque_frd_n_m)
-        self._send(self._mav.debug_vect_encode(b"DIST_F", self._srv.t_us, fx, fy, fz))
-        self._send(self._mav.debug_vect_encode(b"DIST_T", self._srv.t_us, tx, ty, tz))
+        self._send_fields(MSG_DEBUG_VECT, (b"DIST_F", self._srv.t_us, fx, fy, fz))
+        self._send_fields(MSG_DEBUG_VECT, (b"DIST_T", self._srv.t_us, tx, ty, tz))
 
     def emit_autopilot_version(self) -> None:
         px4 = self.personality.name == "px4"

@@ -6,10 +6,12 @@ bytearray concatenations, the `parse_char` state machine, field re-ordering loop
 1000 physics steps per second of a lockstep run that is most of the link's time.
 
 What it handles: UNSIGNED MAVLink 2 frames (incompat_flags 0) of the message ids in `HOT_IDS` (or the ids a
-`Codec` is made with), none with a char field. Each id's struct format, field order (`orders`, `lengths`),
-crc_extra and message class are TAKEN FROM the pymavlink dialect's generated classes (`mavlink_map`); the small
-per-id pack / unpack functions are generated from those tables when the codec is made. The CRC is fastcrc's
-CRC-16/MCRF4XX (what pymavlink itself uses when fastcrc is installed; a pure-Python fallback otherwise).
+`Codec` is made with). Each id's struct format, field order (`orders`, `lengths`), crc_extra and message class
+are TAKEN FROM the pymavlink dialect's generated classes (`mavlink_map`); the small per-id pack / unpack functions
+are generated from those tables when the codec is made. A char field is what pymavlink's generated classes make
+of it: the raw bytes (NUL-trimmed on decode) in `_NAME_raw`, which is what is packed, and `NAME` the ASCII text
+up to the first NUL. The CRC is fastcrc's CRC-16/MCRF4XX (what pymavlink itself uses when fastcrc is installed; a
+pure-Python fallback otherwise).
 
 - `Codec.pack(msg, mav)`: the exact bytes `msg.pack(mav)` gives (header with mav.seq / srcSystem / srcComponent,
   MAVLink 2 trailing-zero truncation, CRC), or None when the message is not lean-packable (other id, signing on):
@@ -49,6 +51,10 @@ HOT_IDS: tuple[int, ...] = (
     _common.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
     _common.MAVLINK_MSG_ID_ATTITUDE,                   # 100 Hz onboard stream
     _common.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,        # 50 Hz onboard stream
+    _common.MAVLINK_MSG_ID_ALTITUDE,                   # 10 Hz
+    _common.MAVLINK_MSG_ID_DEBUG_VECT,                 # 10 Hz, twice (the mock's true disturbance)
+    _common.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,         # 5 Hz
+    _common.MAVLINK_MSG_ID_SYS_STATUS,                 # 5 Hz
     _common.MAVLINK_MSG_ID_HEARTBEAT,
     _common.MAVLINK_MSG_ID_TIMESYNC,                   # latency probes, both ways
     _common.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,        # the lockstep answers (offboard -> mock)
@@ -119,21 +125,31 @@ def _generate(cls, lean_cls):
     wire = cls.ordered_fieldnames
     lengths = cls.lengths
     position = {name: i for i, name in enumerate(cls.fieldnames)}
+    chars = {name for name, ftype in zip(cls.fieldnames, cls.fieldtypes) if ftype == "char"}
     flat, flat_v = [], []
     for name, n in zip(wire, lengths):
-        flat += [f"m.{name}"] if n == 1 else [f"m.{name}[{k}]" for k in range(n)]
+        if name in chars:                        # one struct item ("Ns"): the raw bytes
+            flat.append(f"m._{name}_raw")
+        else:
+            flat += [f"m.{name}"] if n == 1 else [f"m.{name}[{k}]" for k in range(n)]
         j = position[name]
-        flat_v += [f"v[{j}]"] if n == 1 else [f"v[{j}][{k}]" for k in range(n)]
+        flat_v += [f"v[{j}]"] if n == 1 or name in chars else [f"v[{j}][{k}]" for k in range(n)]
     starts = [sum(lengths[:k]) for k in range(len(lengths))]
-    items = []
+    items, raws = [], []
     for i, name in enumerate(cls.fieldnames):
         order = cls.orders[i]
         n, tip = lengths[order], starts[order]
+        if name in chars:                        # as pymavlink: decode trims NULs, the class decodes the text
+            raws.append(f"    r{i} = t[{tip}].rstrip(b'\\x00')\n")
+            items.append(f"'_{name}_raw': r{i}, {name!r}: r{i}.split(b'\\x00', 1)[0].decode('ascii', "
+                         f"errors='replace')")
+            continue
         value = f"t[{tip}]" if n == 1 else "[" + ", ".join(f"t[{tip + k}]" for k in range(n)) + "]"
         items.append(f"{name!r}: {value}")
     src = (f"def wire_values(m):\n    return ({', '.join(flat)},)\n"
            f"def wire_from_fields(v):\n    return ({', '.join(flat_v)},)\n"
            f"def build(t, header, frame, crc):\n"
+           f"{''.join(raws)}"
            f"    m = _new(_cls)\n"
            f"    m.__dict__ = {{'_header': header, '_msgbuf': frame, '_crc': crc, {', '.join(items)}}}\n"
            f"    return m\n")
@@ -143,8 +159,8 @@ def _generate(cls, lean_cls):
 
 
 def lean_ids(dialect=_common) -> tuple[int, ...]:
-    """Every message id of the dialect the codec can handle (no char fields): for tests."""
-    return tuple(i for i, c in sorted(dialect.mavlink_map.items()) if "char" not in c.fieldtypes)
+    """Every message id of the dialect (the codec can handle them all): for tests."""
+    return tuple(sorted(dialect.mavlink_map))
 
 
 class Codec:
@@ -155,10 +171,7 @@ class Codec:
         self._header_cls = dialect.MAVLink_header
         self._specs: dict[int, _Spec] = {}
         for i in ids:
-            cls = dialect.mavlink_map[i]
-            if "char" in cls.fieldtypes:
-                raise ValueError(f"{cls.msgname}: messages with char fields are left to pymavlink")
-            self._specs[i] = _Spec(cls)
+            self._specs[i] = _Spec(dialect.mavlink_map[i])
         self.ids = frozenset(self._specs)
 
     # --- packing ----------------------------------------------------------------------------------------------

@@ -40,7 +40,11 @@ def _random_message(cls, rng: random.Random, zero_tail: bool = False):
     for i, (name, ftype) in enumerate(zip(cls.fieldnames, cls.fieldtypes)):
         length = cls.lengths[cls.orders[i]]
         zero = zero_tail and i >= n // 2
-        if length == 1:
+        if ftype == "char":                 # raw bytes: text, NULs inside and at the end, non-ASCII, overlong
+            size = max(1, cls.array_lengths[cls.orders[i]])
+            values.append(b"" if zero else bytes(rng.choice((rng.randint(32, 126), 0, 0xE9))
+                                                 for _ in range(rng.randint(0, size + 2))))
+        elif length == 1:
             values.append(_value(rng, ftype, zero))
         else:
             values.append([_value(rng, ftype, zero) for _ in range(length)])
@@ -94,8 +98,8 @@ def test_hot_messages_pack_and_parse_like_pymavlink(dialect, msg_id):
         sender = dialect.MAVLink(None, rng.randint(0, 255), rng.randint(0, 255))
         sender.seq = rng.randint(0, 255)
         msg = _random_message(cls, rng, zero_tail=k % 3 == 1) if k % 10 else cls(*[
-            [0] * cls.lengths[cls.orders[i]] if cls.lengths[cls.orders[i]] > 1 else 0
-            for i in range(len(cls.fieldnames))])                       # all zero: a one-byte payload
+            b"" if cls.fieldtypes[i] == "char" else [0] * cls.lengths[cls.orders[i]] if cls.lengths[cls.orders[i]] > 1
+            else 0 for i in range(len(cls.fieldnames))])                # all zero: a one-byte payload
         want = msg.pack(sender)
         assert codec.pack(msg, sender) == want
         assert codec.pack_values(msg_id, codec._specs[msg_id].wire_values(msg), sender.seq, sender.srcSystem,
@@ -110,8 +114,8 @@ def test_hot_messages_pack_and_parse_like_pymavlink(dialect, msg_id):
 
 @pytest.mark.parametrize("dialect", [mav, mav_ap], ids=["common", "ardupilotmega"])
 def test_every_lean_capable_message_of_the_dialect(dialect):
-    """The generator (pymavlink's struct formats, orders, lengths, crc_extra) is right for every message without
-    char fields, not just the hot ones."""
+    """The generator (pymavlink's struct formats, orders, lengths, crc_extra, char fields) is right for every
+    message of the dialect, not just the hot ones."""
     ids = lean_ids(dialect)
     assert len(ids) > 100
     codec = Codec(dialect, ids)
@@ -130,9 +134,7 @@ def test_every_lean_capable_message_of_the_dialect(dialect):
             assert_same_message(got[0], ref[0])
 
 
-def test_char_messages_are_left_to_pymavlink():
-    with pytest.raises(ValueError, match="STATUSTEXT"):
-        Codec(mav, (mav.MAVLINK_MSG_ID_STATUSTEXT,))
+def test_messages_that_are_not_hot_are_left_to_pymavlink():
     codec = codec_for(mav)
     sender = mav.MAVLink(None, 1, 1)
     assert codec.pack(sender.statustext_encode(4, b"hello"), sender) is None

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mock_autopilot.disturbance import Disturbances
+from mock_autopilot.disturbance import DRY_X_STEPS, Disturbances
 from mock_autopilot.plant import Plant
 from offboard.frames import GRAVITY_M_S2, euler_to_quat, quat_to_euler
 from offboard.settings import DisturbanceSettings, DrydenSettings, SinusoidSettings, load_vehicle
@@ -117,3 +117,26 @@ def test_position_target_yaw_none_holds_heading(x500):
         p.set_position_target(position_ned_m=(0.0, 0.0, -5.0))   # streamed, as the MAVLink intake does
         p.step()
     assert quat_to_euler(p.state.quaternion)[2] == pytest.approx(0.3, abs=1e-6)
+
+
+def test_steps_n_is_n_single_steps(x500):
+    """`steps(n)` (the mock steps from event to event in one call) leaves every vector exactly as n `step()`
+    calls do, across setpoint changes and a Dryden noise-block refill (4096 steps)."""
+    dist = DisturbanceSettings(sinusoid=SinusoidSettings(offset=(0.3, 0.0, 0.0, 0.0, 0.0, 0.0)),
+                               dryden=DrydenSettings(enabled=True))
+    one, many = (Plant(x500, Disturbances.from_settings(dist, seed=5, dt_s=0.001), position_ned_m=(0.0, 0.0, -5.0))
+                 for _ in range(2))
+    chunks = [1, 4, 2, 10, 7, 4, 3] * 220                                 # 6,160 steps
+    for k, n in enumerate(chunks):
+        if k % 50 == 0:
+            q = euler_to_quat(0.1 * math.sin(k), 0.05, 0.2 * k)
+            for p in (one, many):
+                p.set_attitude_target(q, x500.hover_thrust, (0.0, 0.0, 0.1))
+        for _ in range(n):
+            one.step()
+        many.steps(n)
+    assert many.disturbances.dryden.x[DRY_X_STEPS] > 4096                     # a refill inside
+    for a, b in ((one.x, many.x), (one.dynamics.x, many.dynamics.x), (one.rate_controller.x, many.rate_controller.x),
+                 (one.mixer.x, many.mixer.x), (one.disturbances.dryden.x, many.disturbances.dryden.x)):
+        assert np.array_equal(a, b)
+    assert one.t_s == pytest.approx(sum(chunks) * 0.001)
