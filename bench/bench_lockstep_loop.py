@@ -7,12 +7,14 @@ tick) it reports the wall time of the 30 s tracking phase (the issue-6 target: <
 the whole flight, and the CPU seconds of each process. Prints a line per run and writes
 bench/results_lockstep_loop.json. Never gated in CI.
 
-    python bench/bench_lockstep_loop.py [--runs 3] [--rate-hz 250] [--law smc_do] [--pin]
+    python bench/bench_lockstep_loop.py [--runs 3] [--rate-hz 250] [--law smc_do] [--pin] [--streams-off]
 
 The two processes hand the turn to each other once per sample; on a 2-core machine Linux sometimes runs both on
 one core (then nothing overlaps: ~2.5 s here) and sometimes on two (~1.8 s). `--pin` puts the mock on CPU 0 and
 the offboard program on CPU 1 (taskset's job, done with os.sched_setaffinity) to measure the second case on
-purpose; it writes bench/results_lockstep_loop_pinned.json.
+purpose; it writes bench/results_lockstep_loop_pinned.json. `--streams-off` flies with the mission option
+`streams_off` set to the mock's streams the program does not read (UNREAD_STREAMS): fewer messages per tick to
+pack and parse; the results file name then ends in _streams_off.
 """
 from __future__ import annotations
 
@@ -47,6 +49,7 @@ trajectory: {trajectory}
 safety:
   telemetry_timeout_s: 2.0
 """
+UNREAD_STREAMS = ["ATTITUDE", "GLOBAL_POSITION_INT", "ALTITUDE", "SYS_STATUS", "HOME_POSITION", "BATTERY_STATUS"]
 
 
 def _proc_cpu_s(pid: int) -> float:
@@ -86,7 +89,7 @@ def _on_cpu(cpu: int | None):
     return lambda: os.sched_setaffinity(0, {cpu % n})
 
 
-def run_once(law: str, rate_hz: float, work: Path, pin: bool = False) -> dict:
+def run_once(law: str, rate_hz: float, work: Path, pin: bool = False, streams_off: bool = False) -> dict:
     mock = subprocess.Popen([sys.executable, "-m", "mock_autopilot", "--lockstep", "--scenario", str(SCENARIO),
                              "--bind", "127.0.0.1:0", "--no-remote"], cwd=str(ROOT), stdout=subprocess.PIPE,
                             text=True, preexec_fn=_on_cpu(0 if pin else None))
@@ -96,7 +99,8 @@ def run_once(law: str, rate_hz: float, work: Path, pin: bool = False) -> dict:
         mission = work / "mission.yaml"
         trajectory = yaml.safe_load((ROOT / "configs" / "trajectories" / "paper_spiral.yaml").read_text())
         mission.write_text(MISSION.format(root=ROOT, law=law, rate=rate_hz, port=port, log=log,
-                                          trajectory=json.dumps(trajectory)))
+                                          trajectory=json.dumps(trajectory))
+                           + (f"streams_off: {json.dumps(UNREAD_STREAMS)}\n" if streams_off else ""))
         t0 = time.perf_counter()
         fly = subprocess.Popen([sys.executable, "-m", "offboard", "fly", str(mission), "--json",
                                 str(work / "metrics.json")], cwd=str(ROOT), stdout=subprocess.PIPE, text=True,
@@ -112,7 +116,8 @@ def run_once(law: str, rate_hz: float, work: Path, pin: bool = False) -> dict:
         mock.communicate(timeout=30)
     span = _tracking_span(log)
     metrics = json.loads((work / "metrics.json").read_text())
-    res = {"law": law, "rate_hz": rate_hz, "pinned": pin, "process_wall_s": wall, **span,
+    res = {"law": law, "rate_hz": rate_hz, "pinned": pin, "streams_off": UNREAD_STREAMS if streams_off else [],
+           "process_wall_s": wall, **span,
            "speedup_tracking": span["tracking_simulated_s"] / span["tracking_wall_s"],
            "mock_cpu_s": mock_cpu, "offboard_children_cpu_s": offboard_cpu.ru_utime + offboard_cpu.ru_stime,
            "rmse_position_after_5s_m": _first(metrics, "rmse_position_after_5s_m")}
@@ -136,11 +141,12 @@ def main() -> int:
     ap.add_argument("--rate-hz", type=float, default=250.0)
     ap.add_argument("--law", default="smc_do")
     ap.add_argument("--pin", action="store_true", help="mock on CPU 0, offboard on CPU 1")
+    ap.add_argument("--streams-off", action="store_true", help="mission option streams_off: the unread streams")
     args = ap.parse_args()
     runs = []
     with tempfile.TemporaryDirectory(prefix="bench-lockstep-") as tmp:
         for i in range(args.runs):
-            r = run_once(args.law, args.rate_hz, Path(tmp), args.pin)
+            r = run_once(args.law, args.rate_hz, Path(tmp), args.pin, args.streams_off)
             runs.append(r)
             print(f"run {i + 1}: 30 s spiral ({r['tracking_simulated_s']:.2f} s simulated) in "
                   f"{r['tracking_wall_s']:.2f} s wall -> {r['speedup_tracking']:.1f}x real time; whole flight "
@@ -153,8 +159,10 @@ def main() -> int:
           f"speed-up best {30.0 / best:.1f}x, median {30.0 / median:.1f}x")
     doc = {"runs": runs, "tracking_wall_s_best": best, "tracking_wall_s_median": median,
            "config": {"scenario": str(SCENARIO.relative_to(ROOT)), "rate_hz": args.rate_hz, "law": args.law,
-                      "physics_hz": 1000, "pinned": args.pin, "python": sys.version.split()[0], "cpu_count": os.cpu_count()}}
-    out = Path(__file__).with_name("results_lockstep_loop_pinned.json" if args.pin else "results_lockstep_loop.json")
+                      "physics_hz": 1000, "pinned": args.pin, "streams_off": UNREAD_STREAMS if args.streams_off else [],
+                      "python": sys.version.split()[0], "cpu_count": os.cpu_count()}}
+    name = "results_lockstep_loop" + ("_pinned" if args.pin else "") + ("_streams_off" if args.streams_off else "")
+    out = Path(__file__).with_name(name + ".json")
     out.write_text(json.dumps(doc, indent=2) + "\n")
     print(f"wrote {out}")
     return 0

@@ -41,6 +41,7 @@ from .frames import quat_to_euler, quat_to_euler_tuple
 from .link.autopilots import Autopilot, ArduPilot, AP_GUIDED, AP_GUIDED_NOGPS, GUID_OPTIONS_THRUST_BIT, \
     detect, result_name
 from .link.transport import LinkError, MavlinkLink, parse_url
+from .mavsign import message_ids
 from .report import Series
 from .settings import Mission
 
@@ -612,6 +613,12 @@ class FlightRunner:
             res = await self.command(ap.message_interval(msg_id, hz), f"SET_MESSAGE_INTERVAL {msg_id}", check=False)
             if res != mavlink.MAV_RESULT_ACCEPTED:
                 self.say(f"offboard: warning: stream {msg_id} at {hz:g} Hz: {result_name(res)}")
+        for msg_id in sorted(message_ids(ms.streams_off)):           # streams we do not read (mission option)
+            name = mavlink.mavlink_map[msg_id].msgname
+            res = await self.command(ap.message_interval(msg_id, -1), f"SET_MESSAGE_INTERVAL {name} off",
+                                     check=False)
+            if res != mavlink.MAV_RESULT_ACCEPTED:
+                self.say(f"offboard: warning: stream {name} off: {result_name(res)}")
         try:
             st = await asyncio.wait_for(self._first_sample, ms.timeouts.telemetry_s)
         except asyncio.TimeoutError:

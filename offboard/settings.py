@@ -389,6 +389,9 @@ class LatencySettings:
                         max=10.0)
 
 
+STREAMS_READ = ("HEARTBEAT", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "EXTENDED_SYS_STATE")  # the flight needs
+
+
 @dataclass(frozen=True, kw_only=True)
 class MissionSettings:
     """A flight: `offboard fly MISSION.yaml`. File references are relative to this file. Positions NED relative
@@ -426,13 +429,23 @@ class MissionSettings:
                                       None)
     signing_allow_unsigned: tuple[str, ...] = spec("", "message types accepted unsigned while signing is on",
                                                    ["HEARTBEAT", "RADIO_STATUS"])
+    streams_off: tuple[str, ...] = spec(
+        "", "messages the autopilot is asked to stop streaming on this link before the flight (SET_MESSAGE_INTERVAL "
+        "-1), e.g. [ATTITUDE, GLOBAL_POSITION_INT]: streams we do not read, so the link's bandwidth (and a lockstep "
+        "tick's time) goes to the state samples. It acts on the autopilot's whole MAVLink instance: a ground "
+        "station sharing that instance loses them too, until it asks again", [])
 
     def __post_init__(self) -> None:
         from .mavsign import message_ids     # late: pymavlink is only needed by missions
-        try:
-            message_ids(self.signing_allow_unsigned)
-        except ValueError as exc:
-            raise ValueError(f"signing_allow_unsigned: {str(exc).partition(': ')[2]}") from None
+        for key, names in (("signing_allow_unsigned", self.signing_allow_unsigned), ("streams_off", self.streams_off)):
+            try:
+                message_ids(names)
+            except ValueError as exc:
+                raise ValueError(f"{key}: {str(exc).partition(': ')[2]}") from None
+        needed = {n.strip().upper() for n in self.streams_off} & set(STREAMS_READ)
+        if needed:
+            raise ValueError(f"streams_off: {sorted(needed)[0]} is read by the flight (it needs "
+                             f"{', '.join(STREAMS_READ)})")
 
 
 @dataclass(frozen=True, kw_only=True)

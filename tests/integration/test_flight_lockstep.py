@@ -42,3 +42,20 @@ async def test_flight_with_rates_and_torque_outputs(tmp_path):
                                   install_signals=False)
         assert res.code == 0, (output, res.message)
         assert summary(res)["rmse_position_m"] < 0.3, output
+
+
+async def test_streams_off_turns_the_unread_streams_off(tmp_path):
+    """The mission option `streams_off`: before the flight the autopilot is asked to stop those streams; the
+    flight still has everything it reads."""
+    from pymavlink.dialects.v20 import common as mavlink
+    off = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)
+    mission = load_mission(write_mission(tmp_path, duration_s=2.0, streams_off=["ATTITUDE", "global_position_int"]))
+    async with lockstep_mock("px4") as mock:
+        on_before = [mock.streams.table[m][0] for m in off]
+        res = await fly_async(mission, connect=f"udpout://127.0.0.1:{mock.port}", say=lambda s: None,
+                              install_signals=False)
+        assert res.code == 0, res.message
+        assert all(v > 0 for v in on_before) and [mock.streams.table[m][0] for m in off] == [0, 0]
+        accepted = mock.stats.commands.get((mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_RESULT_ACCEPTED), 0)
+        assert accepted >= 3 + len(off)          # the state sample's streams, EXTENDED_SYS_STATE, the two off
+        assert mock.streams.table[mavlink.MAVLINK_MSG_ID_ALTITUDE][0] > 0     # the others untouched

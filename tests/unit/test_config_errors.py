@@ -94,3 +94,19 @@ def test_readme_config_reference_lists_every_key():
     missing = [f"{kind}: {key}" for kind, cls in REFERENCE.items() for key, *_ in describe(cls)
                if f"`{key}`" not in readme]
     assert not missing, f"regenerate with `offboard check-config --reference`: {missing[:10]}"
+
+
+@pytest.mark.parametrize("names,words", [(["ATTITUDE", "NOT_A_MESSAGE"], "'NOT_A_MESSAGE' is not a MAVLink message"),
+                                         (["attitude", "local_position_ned"], "LOCAL_POSITION_NED is read by the flight")])
+def test_mission_streams_off_names_real_unread_streams(tmp_path, names, words):
+    mission = yaml.safe_load((ROOT / "configs/missions/spiral.yaml").read_text())
+    for key in ("vehicle", "controller"):
+        mission[key] = str((ROOT / "configs/missions" / mission[key]).resolve())
+    mission["streams_off"] = names
+    path = tmp_path / "m.yaml"
+    path.write_text(yaml.safe_dump(mission))
+    p = subprocess.run([sys.executable, "-m", "offboard", "check-config", "--kind", "mission", str(path)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=60)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and "m.yaml: streams_off: " in lines[0] and words in lines[0], \
+        p.stderr
