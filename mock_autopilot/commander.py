@@ -135,7 +135,7 @@ class ParamTable:
 
 # --- setpoints ----------------------------------------------------------------------------------------------------
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)            # not frozen: a frozen dataclass costs 3 us to make, this 0.9 (one per setpoint)
 class Setpoint:
     """A validated external setpoint (units SI, NED / FRD). kind: attitude | rates | torque | position."""
     kind: str
