@@ -17,17 +17,19 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+# (name, script, options that make it this bench, sizing options that --quick drops)
 BENCHES = [
-    ("controller", ["bench_controller.py"], ["--ticks", "2000"]),
-    ("physics", ["bench_physics.py"], []),
-    ("batch", ["bench_batch.py"], []),
-    ("mock", ["bench_mock.py"], []),
-    ("loop_latency", ["bench_loop_latency.py"], ["--duration-s", "15"]),
-    ("flight_tick", ["bench_flight_tick.py"], []),
-    ("lockstep_loop", ["bench_lockstep_loop.py"], ["--runs", "3"]),
-    ("lockstep_loop_pinned", ["bench_lockstep_loop.py"], ["--runs", "3", "--pin"]),
+    ("controller", "bench_controller.py", [], ["--ticks", "2000"]),
+    ("physics", "bench_physics.py", [], []),
+    ("batch", "bench_batch.py", [], []),
+    ("mock", "bench_mock.py", [], []),
+    ("loop_latency", "bench_loop_latency.py", [], ["--duration-s", "15"]),
+    ("flight_tick", "bench_flight_tick.py", [], []),
+    ("lockstep_loop", "bench_lockstep_loop.py", [], ["--runs", "3"]),
+    ("lockstep_loop_pinned", "bench_lockstep_loop.py", ["--pin"], ["--runs", "3"]),
+    ("lockstep_loop_pinned_streams_off", "bench_lockstep_loop.py", ["--pin", "--streams-off"], ["--runs", "3"]),
 ]
-RESULT_FILE = {"loop_latency": "loop", "lockstep_loop_pinned": "lockstep_loop_pinned"}
+RESULT_FILE = {"loop_latency": "loop"}
 
 
 def machine() -> dict:
@@ -50,8 +52,8 @@ def main() -> int:
     args = ap.parse_args()
     doc = {"machine": machine(), "started_unix_s": time.time(), "results": {}}
     failed = []
-    for name, script, extra in BENCHES:
-        cmd = [sys.executable, str(HERE / script[0]), *([] if args.quick else extra)]
+    for name, script, options, sizing in BENCHES:
+        cmd = [sys.executable, str(HERE / script), *options, *([] if args.quick else sizing)]
         print(f"== {name}: {' '.join(cmd[1:])}", flush=True)
         p = subprocess.run(cmd, cwd=HERE.parent)
         result_file = HERE / f"results_{RESULT_FILE.get(name, name)}.json"
