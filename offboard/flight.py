@@ -394,7 +394,8 @@ class FlightRunner:
     # --- log ------------------------------------------------------------------------------------------------
 
     def _log_row(self, st: VehicleState, res: TickResult, event: str = "") -> None:
-        """The tick's row (and its tracking row), computed and formatted by the log's compiled kernel."""
+        """The tick's row (and its tracking row): the values computed by the log's compiled kernel, the row
+        formatted by FlightLog.write."""
         core = self.core
         ref, out = res.reference, res.out
         phase = core.phase
