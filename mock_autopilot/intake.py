@@ -16,7 +16,8 @@ Setpoints (accepted in OFFBOARD for PX4, GUIDED / GUIDED_NOGPS for ArduPilot):
   In lockstep a setpoint's timestamp answers the state sample it was computed from (clock.py).
 
 Parsing: unsigned datagrams that are clean MAVLink 2 go through the lean codec (offboard/mavcodec.py), which
-gives pymavlink's messages; everything else (signing on, MAVLink 1, anything malformed) through pymavlink.
+gives pymavlink's messages, except SET_ATTITUDE_TARGET (the lockstep answer), which it gives as its wire-order
+values (no message object); everything else (signing on, MAVLink 1, anything malformed) through pymavlink.
 Malformed, truncated or wrong-CRC datagrams are dropped and counted per peer (`stats`), never raised. Every
 datagram handed to the parser lands in exactly one of stats.dgram_ok / dgram_bad / dgram_unknown (unknown
 message id) / dgram_rejected (signing), so rx_datagrams == those four + fault-dropped + in flight - duplicated.
@@ -36,6 +37,7 @@ from typing import TYPE_CHECKING, Callable
 
 from pymavlink.dialects.v20 import common as mav
 
+from offboard.mavcodec import codec_for, wire_index
 from offboard.mavsign import is_signing_rejection
 
 from .commander import Setpoint
@@ -48,6 +50,11 @@ if TYPE_CHECKING:
 ANSWER_IDS = (mav.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
               mav.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET)
 REJECT_ANNOUNCE_US = 1_000_000
+# the lockstep answer comes as wire-order values (the lean codec's hot path, no message object): field positions
+_SAT = mav.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
+_VALUES_IDS = frozenset((_SAT,))
+_SAT_T, _SAT_SYS, _SAT_COMP, _SAT_MASK, _SAT_Q, _SAT_RATES, _SAT_THRUST = (wire_index(_SAT, f) for f in (
+    "time_boot_ms", "target_system", "target_component", "type_mask", "q", "body_roll_rate", "thrust"))
 
 
 @dataclass
@@ -70,6 +77,7 @@ class Intake:
         self._srv = server
         self._parser = parser
         self._codec = server._codec              # None with signing (pymavlink checks every packet then)
+        self._wire_values = codec_for(server._dialect).wire_values
         self._mav = server._mav
         self._send = server._send
         self._streams = server.streams
@@ -103,7 +111,7 @@ class Intake:
             peer = stats.peers[addr] = PeerStats()
         p = self._parser
         codec = self._codec
-        msgs = codec.parse(data, p) if codec is not None else None     # clean unsigned MAVLink 2: lean codec
+        msgs = codec.parse(data, p, _VALUES_IDS) if codec is not None else None    # clean unsigned v2: lean codec
         if msgs is not None:
             bad = 0
         else:
@@ -118,6 +126,17 @@ class Intake:
             bad = 1 if p.buf_len() > 0 or not msgs else 0     # truncated / unparsable / empty datagram
         unknown = rejected = 0
         for m in msgs:
+            if type(m) is tuple:                 # the lean codec's values: the lockstep answer (setpoint)
+                peer.rx_ok += 1
+                stats.rx_ok += 1
+                if addr not in self._srv._dests:
+                    self._srv._dests.append(addr)
+                try:
+                    self._attitude_target(m[3], peer)
+                except Exception as exc:         # a handler bug must not kill the endpoint
+                    stats.rx_bad += 1
+                    print(f"mock-autopilot: error handling SET_ATTITUDE_TARGET: {exc!r}", file=sys.stderr)
+                continue
             msg_id = m.get_msgId()
             if msg_id < 0:
                 if msg_id == mav.MAVLINK_MSG_ID_BAD_DATA:   # bad prefix, CRC, length, or refused by signing
@@ -284,11 +303,16 @@ class Intake:
             self._srv._answered()
 
     def _on_set_attitude_target(self, m, peer: PeerStats) -> None:
-        if not self._for_us(m.target_system, m.target_component):
+        """Read by pymavlink (signed link, MAVLink 1): as its wire-order values."""
+        self._attitude_target(self._wire_values(m), peer)
+
+    def _attitude_target(self, v: tuple, peer: PeerStats) -> None:
+        """SET_ATTITUDE_TARGET as its wire-order values (offboard.mavcodec.wire_index)."""
+        if not self._for_us(v[_SAT_SYS], v[_SAT_COMP]):
             return
-        sp, reason = decode_attitude_target(m.type_mask, m.q, m.body_roll_rate, m.body_pitch_rate,
-                                            m.body_yaw_rate, m.thrust)
-        self._setpoint(peer, m.time_boot_ms, sp, reason)
+        sp, reason = decode_attitude_target(v[_SAT_MASK], v[_SAT_Q:_SAT_Q + 4], v[_SAT_RATES], v[_SAT_RATES + 1],
+                                            v[_SAT_RATES + 2], v[_SAT_THRUST])
+        self._setpoint(peer, v[_SAT_T], sp, reason)
 
     def _on_set_position_target(self, m, peer: PeerStats) -> None:
         if not self._for_us(m.target_system, m.target_component):

@@ -177,6 +177,7 @@ class MockAutopilot:
         self._mav.robust_parsing = True
         self._parser = dialect.MAVLink(None, 255, 0)
         self._parser.robust_parsing = True
+        self._dialect = dialect
         self._codec = codec_for(dialect) if o.signing_key is None else None    # lean codec (unsigned links)
         self._msg_classes = dialect.mavlink_map
         self.signing: Signing | None = None

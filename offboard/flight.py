@@ -41,6 +41,7 @@ from .frames import quat_to_euler, quat_to_euler_tuple
 from .link.autopilots import Autopilot, ArduPilot, AP_GUIDED, AP_GUIDED_NOGPS, GUID_OPTIONS_THRUST_BIT, \
     detect, result_name
 from .link.transport import LinkError, MavlinkLink, parse_url
+from .mavcodec import wire_index
 from .mavsign import message_ids
 from .report import Series
 from .settings import Mission
@@ -51,6 +52,9 @@ _NAN3, _NAN6, _NAN11 = (NAN,) * 3, (NAN,) * 6, (NAN,) * 11
 _NO_REFERENCE = (np.full(3, NAN), np.full(3, NAN))         # position, velocity of a row without a reference
 _LPN, _AQ, _HB = (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
                   mavlink.MAVLINK_MSG_ID_HEARTBEAT)
+# the state sample comes as wire-order values (the link's hot path, no message objects): field positions
+_AQ_T, _AQ_Q, _AQ_W = (wire_index(_AQ, f) for f in ("time_boot_ms", "q1", "rollspeed"))
+_LPN_T, _LPN_P, _LPN_V = (wire_index(_LPN, f) for f in ("time_boot_ms", "x", "vx"))
 # the other messages we read (everything else, e.g. the autopilot's ATTITUDE or GLOBAL_POSITION_INT streams, is
 # dropped at the first look)
 _READ = frozenset((mavlink.MAVLINK_MSG_ID_TIMESYNC, mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_COMMAND_ACK,
@@ -119,7 +123,8 @@ class FlightRunner:
         self.install_signals = install_signals
         self.latency_ns = latency_ns
         self.signing = signing
-        self.link = MavlinkLink(self.endpoint, self._on_message, signing=signing)
+        self.link = MavlinkLink(self.endpoint, self._on_message, signing=signing, on_values=self._on_sample_values,
+                                values_ids=frozenset((_AQ, _LPN)))
         self.assembler = StateAssembler(self.ms.state_check.quaternion_tolerance)
         self.check = StateCheck(self.ms.state_check)
         self._last_sample_t: Optional[float] = None    # autopilot time of the newest sample seen
@@ -134,7 +139,7 @@ class FlightRunner:
         self._telemetry_timeout_s = self.ms.safety.telemetry_timeout_s
         self._period_ms = round(1000.0 / self.ms.loop_rate_hz)         # the expected time to the next sample
         self.handover_reason: Optional[str] = None
-        self._early: list = []                         # state messages that came before the autopilot's HEARTBEAT
+        self._early: list = []                         # state sample values that came before the autopilot's HEARTBEAT
         self.core: Optional[FlightCore] = None
         self.autopilot: Optional[Autopilot] = None
         self.target = (1, 1)
@@ -167,24 +172,28 @@ class FlightRunner:
 
     # --- message intake -------------------------------------------------------------------------------------
 
-    def _on_message(self, m, t_rx_ns: int) -> None:
-        mid = m._header.msgId
+    def _on_sample_values(self, values: tuple, t_rx_ns: int) -> None:
+        """ATTITUDE_QUATERNION, then LOCAL_POSITION_NED closing the state sample: (msg id, source system,
+        source component, wire-order field values) from the link. Until the FlightCore exists (the autopilot's
+        HEARTBEAT found and handled) the last two samples are kept and taken then: a lockstep autopilot waits for
+        the answer, and one it re-sends later would be a duplicate of a sample taken without one."""
+        if self.core is None:
+            self._early = self._early[-3:] + [values]
+            return
+        mid, _, _, v = values
         if mid == _LPN:
-            if self.autopilot is None:
-                self._early = self._early[-3:] + [m]
-                return
-            st = self.assembler.position(m.time_boot_ms, (m.x, m.y, m.z), (m.vx, m.vy, m.vz))
+            t_ms = v[_LPN_T]
+            st = self.assembler.position(t_ms, v[_LPN_P:_LPN_P + 3], v[_LPN_V:_LPN_V + 3])
             if st is not None:
                 self._on_state(st, t_rx_ns)
             elif self.assembler.reason is not None:
-                self._on_bad_sample(m.time_boot_ms * 1e-3, self.assembler.reason)
-        elif mid == _AQ:
-            if self.autopilot is not None:
-                self.assembler.attitude(m.time_boot_ms, (m.q1, m.q2, m.q3, m.q4),
-                                        (m.rollspeed, m.pitchspeed, m.yawspeed))
-            else:
-                self._early = self._early[-3:] + [m]
-        elif mid == _HB:
+                self._on_bad_sample(t_ms * 1e-3, self.assembler.reason)
+        else:
+            self.assembler.attitude(v[_AQ_T], v[_AQ_Q:_AQ_Q + 4], v[_AQ_W:_AQ_W + 3])
+
+    def _on_message(self, m, t_rx_ns: int) -> None:
+        mid = m._header.msgId
+        if mid == _HB:
             self._on_heartbeat(m)
         elif self.autopilot is None or mid not in _READ:   # nothing but the autopilot's HEARTBEAT counts before
             return                                          # we found it
@@ -603,9 +612,9 @@ class FlightRunner:
                                self.hover_thrust)
         # a state sample that came before the HEARTBEAT: answer it now (a lockstep autopilot waits for that)
         early, self._early = self._early, []
-        for m in early:
-            if (m.get_srcSystem(), m.get_srcComponent()) == self.target:
-                self._on_message(m, time.perf_counter_ns())
+        for values in early:
+            if values[1:3] == self.target:
+                self._on_sample_values(values, time.perf_counter_ns())
         self._first_sample = loop.create_future()
         rate = ms.loop_rate_hz
         for msg_id, hz in ((mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, rate),

@@ -19,8 +19,13 @@ pure-Python fallback otherwise).
   not store the packed header / buffer back into `msg` (nobody reads them on the sending side). A field value out
   of its type's range raises struct.error, as pymavlink's pack does. `pack_fields(msg_id, fields, ...)` packs
   straight from the constructor's arguments, without making the message (the mock's per-tick streams).
-- `Codec.parse(data, parser)`: the list of messages `parser.parse_buffer(data)` would give for one datagram, or
-  None. The lean path takes a datagram only if ALL of it is a run of complete, unsigned MAVLink 2 frames; a frame
+- `Codec.parse(data, parser, values_ids)`: the list of messages `parser.parse_buffer(data)` would give for one
+  datagram, or None. A message whose id is in `values_ids` comes as a VALUES tuple instead of a message object:
+  `(msg_id, src_system, src_component, values)`, values being the flat wire-order tuple the struct unpacks
+  (arrays expanded, trailing-zero-truncated fields as 0, char fields as NUL-padded bytes; `wire_index` gives a
+  field's position). That is the
+  state sample's and the setpoint's path: no header object, no message object. `Codec.wire_values(msg)` gives
+  the same values of a message object (pymavlink's path: signed links, MAVLink 1). The lean path takes a datagram only if ALL of it is a run of complete, unsigned MAVLink 2 frames; a frame
   of a hot id must have a good CRC (it is decoded here, into the dialect's own message class with every attribute
   pymavlink's `decode` sets), any other frame is decoded by `parser.decode` (pymavlink, unknown ids included). On
   anything else (a MAVLink 1 or signed frame, garbage, truncation, a bad CRC, a decode error) it returns None and
@@ -158,6 +163,18 @@ def _generate(cls, lean_cls):
     return env["wire_values"], env["wire_from_fields"], env["build"]
 
 
+def wire_index(msg_id: int, name: str, dialect=_common) -> int:
+    """Position of field `name` (an array: its first element) in the flat wire-order values of message msg_id
+    (`Codec.parse`'s values tuples, `Codec.wire_values`); KeyError if the message has no such field."""
+    cls = dialect.mavlink_map[msg_id]
+    k = 0
+    for field, n in zip(cls.ordered_fieldnames, cls.lengths):     # struct items: a char field is one
+        if field == name:
+            return k
+        k += n
+    raise KeyError(f"{cls.msgname} has no field {name!r}")
+
+
 def lean_ids(dialect=_common) -> tuple[int, ...]:
     """Every message id of the dialect (the codec can handle them all): for tests."""
     return tuple(sorted(dialect.mavlink_map))
@@ -202,11 +219,18 @@ class Codec:
         body = bytes((len(p), 0, 0, seq, src_system, src_component)) + spec.id_bytes + p
         return b"".join((b"\xfd", body, _CRC.pack(crc16(spec.extra, crc16(body)))))
 
+    def wire_values(self, msg) -> tuple:
+        """The flat wire-order values of a message object of one of this codec's ids (what `parse` gives for a
+        `values_ids` frame, char fields NUL-trimmed); KeyError for another id."""
+        return self._specs[msg._header.msgId].wire_values(msg)
+
     # --- parsing ----------------------------------------------------------------------------------------------
 
-    def parse(self, data: bytes, parser) -> Optional[list]:
+    def parse(self, data: bytes, parser, values_ids: frozenset = frozenset()) -> Optional[list]:
         """The messages of one datagram as `parser.parse_buffer(data)` gives them, if the whole datagram is clean
-        unsigned MAVLink 2; None otherwise (parse it with pymavlink then). `parser` decodes the non-hot frames."""
+        unsigned MAVLink 2; None otherwise (parse it with pymavlink then). `parser` decodes the non-hot frames.
+        Frames of `values_ids` (a subset of this codec's ids) come as (msg_id, src_system, src_component, values)
+        tuples."""
         n = len(data)
         if n < HEADER_LEN_V2 + CRC_LEN:
             return None
@@ -240,8 +264,11 @@ class Codec:
                 t = spec.unpacker.unpack_from(data, start)
             else:                                        # trailing zeros were truncated by the sender
                 t = spec.unpacker.unpack(data[start:start + plen] + spec.zeros[plen:])
-            header = header_cls(msg_id, 0, data[i + 3], plen, data[i + 4], data[i + 5], data[i + 6])
-            out.append(spec.build(t, header, data[i:end], crc))
+            if msg_id in values_ids:
+                out.append((msg_id, data[i + 5], data[i + 6], t))
+            else:
+                header = header_cls(msg_id, 0, data[i + 3], plen, data[i + 4], data[i + 5], data[i + 6])
+                out.append(spec.build(t, header, data[i:end], crc))
             i = end
         return out
 
@@ -257,4 +284,4 @@ def codec_for(dialect=_common) -> Codec:
     return c
 
 
-__all__ = ["Codec", "HOT_IDS", "codec_for", "crc16", "lean_ids"]
+__all__ = ["Codec", "HOT_IDS", "codec_for", "crc16", "lean_ids", "wire_index"]

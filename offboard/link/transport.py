@@ -30,6 +30,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from ..mavcodec import codec_for
 
 MessageHandler = Callable[[object, int], None]   # (message, receive time in perf_counter_ns)
+# (values tuple (msg_id, src_system, src_component, flat wire-order field values), receive time in perf_counter_ns)
+ValuesHandler = Callable[[tuple, int], None]
 
 
 class LinkError(RuntimeError):
@@ -147,12 +149,20 @@ class MavlinkLink:
     when the datagram arrives). `lock_peer(system, component)` (called from on_message) locks the link to that
     system, component and the address the message came from; everything else is counted as foreign.
     `signing` (an `offboard.mavsign.Signing`) signs what we send and refuses unsigned / badly signed / replayed
-    messages except its allow-list."""
+    messages except its allow-list.
+
+    `on_values(values, t_rx_ns)`, with `values_ids`, takes the messages of those ids instead of on_message, as
+    (msg_id, src_system, src_component, flat wire-order field values) tuples (`mavcodec.wire_index` gives a
+    field's position), whichever parser read them: the hot state sample without making message objects."""
 
     def __init__(self, endpoint: Endpoint, on_message: MessageHandler, source_system: int = 245,
-                 source_component: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER, signing=None) -> None:
+                 source_component: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER, signing=None,
+                 on_values: Optional[ValuesHandler] = None, values_ids: frozenset = frozenset()) -> None:
         self.endpoint = endpoint
         self.on_message = on_message
+        self.on_values = on_values
+        self.values_ids = frozenset(values_ids) if on_values is not None else frozenset()
+        self._wire_values = codec_for(mavlink).wire_values
         self.stats = LinkStats()
         self.peer_system: Optional[int] = None
         self.peer_component: Optional[int] = None
@@ -300,7 +310,7 @@ class MavlinkLink:
             self._remote = addr              # reply to whoever talks to us until the autopilot is found
         parser = self._rx
         codec = self._codec
-        msgs = codec.parse(data, parser) if codec is not None else None     # clean unsigned MAVLink 2 only
+        msgs = codec.parse(data, parser, self.values_ids) if codec is not None else None    # clean unsigned v2
         if msgs is not None:
             self._addr = addr
             outcome = self._deliver(msgs, t_rx_ns)
@@ -376,7 +386,23 @@ class MavlinkLink:
         st = self.stats
         outcome = 1
         peer_sys, peer_comp = self.peer_system, self.peer_component
+        values_ids = self.values_ids
         for m in msgs:
+            if type(m) is tuple:                 # the lean codec's values of a values_ids message
+                if peer_sys is not None and (m[1] != peer_sys or m[2] != peer_comp):
+                    st.rx_foreign += 1
+                    if outcome < 2:
+                        outcome = 2
+                    continue
+                st.rx_messages += 1
+                if outcome == 1:
+                    outcome = 0
+                try:
+                    self.on_values(m, t_rx_ns)
+                except Exception:
+                    import traceback
+                    traceback.print_exc()
+                continue
             h = m._header
             mid = h.msgId
             if mid == _BAD_DATA:                 # refused by signing (malformed ones never get here)
@@ -404,7 +430,10 @@ class MavlinkLink:
             if outcome == 1:
                 outcome = 0
             try:
-                self.on_message(m, t_rx_ns)
+                if mid in values_ids:             # read by pymavlink (signed, MAVLink 1): the same values
+                    self.on_values((mid, h.srcSystem, h.srcComponent, self._wire_values(m)), t_rx_ns)
+                else:
+                    self.on_message(m, t_rx_ns)
             except Exception:      # a handler bug must surface, but not kill the receive path silently
                 import traceback
                 traceback.print_exc()

@@ -59,3 +59,35 @@ async def test_streams_off_turns_the_unread_streams_off(tmp_path):
         accepted = mock.stats.commands.get((mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_RESULT_ACCEPTED), 0)
         assert accepted >= 3 + len(off)          # the state sample's streams, EXTENDED_SYS_STATE, the two off
         assert mock.streams.table[mavlink.MAVLINK_MSG_ID_ALTITUDE][0] > 0     # the others untouched
+
+
+async def test_a_sample_in_one_datagram_with_the_first_heartbeat_is_answered(tmp_path):
+    """A router or an ArduPilot-style autopilot may pack the HEARTBEAT and a state sample into one datagram. The
+    sample then arrives while the program is still setting up for the autopilot it has just found: it must be kept
+    and answered, not taken and left unanswered (a lockstep autopilot would wait for that answer forever, and the
+    copies it re-sends are duplicates of a sample already seen)."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from flight_helpers import UdpRelay
+
+    joined = []
+
+    def join_heartbeat_with_next(data: bytes, held: list = []):
+        if held:                                    # the held HEARTBEAT datagram goes out with this one
+            joined.append(data[7] | data[8] << 8 | data[9] << 16)
+            return held.pop() + data
+        if not joined and data[0] == 0xFD and data[7] == mavlink.MAVLINK_MSG_ID_HEARTBEAT and data[8:10] == b"\0\0":
+            held.append(data)
+            return None
+        return data
+
+    mission = load_mission(write_mission(tmp_path, duration_s=1.0))
+    async with lockstep_mock("px4", lockstep_grace_s=0.2) as mock:
+        relay = await UdpRelay(("127.0.0.1", mock.port), mutate=join_heartbeat_with_next).start()
+        try:
+            res = await fly_async(mission, connect=f"udpout://127.0.0.1:{relay.port}", say=lambda s: None,
+                                  install_signals=False)
+        finally:
+            relay.close()
+    assert joined and joined[0] == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION     # the sample came with it
+    assert res.code == 0, res.message

@@ -12,7 +12,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav_ap
 from pymavlink.dialects.v20 import common as mav
 
-from offboard.mavcodec import HOT_IDS, Codec, codec_for, crc16, lean_ids
+from offboard.mavcodec import HOT_IDS, Codec, codec_for, crc16, lean_ids, wire_index
 from offboard.link.transport import MavlinkLink, parse_url
 from offboard.mavsign import Signing
 
@@ -110,6 +110,44 @@ def test_hot_messages_pack_and_parse_like_pymavlink(dialect, msg_id):
         ref, clean = _pymavlink_parse(want, dialect)
         assert clean and got is not None and len(got) == len(ref) == 1
         assert_same_message(got[0], ref[0])
+
+
+@pytest.mark.parametrize("dialect", [mav, mav_ap], ids=["common", "ardupilotmega"])
+@pytest.mark.parametrize("msg_id", HOT_IDS)
+def test_values_path_gives_the_wire_values_of_pymavlinks_message(dialect, msg_id):
+    """A `values_ids` frame: (id, source system, source component, values), values being exactly what
+    `wire_values` gives of pymavlink's own decode of the frame (truncated zero tails included), and `wire_index`
+    pointing at every field."""
+    codec = Codec(dialect)
+    rng = random.Random(1000 + msg_id)
+    cls = dialect.mavlink_map[msg_id]
+    chars = {n for n, t in zip(cls.fieldnames, cls.fieldtypes) if t == "char"}
+    for k in range(40):
+        sender = dialect.MAVLink(None, rng.randint(0, 255), rng.randint(0, 255))
+        data = _random_message(cls, rng, zero_tail=k % 3 == 1).pack(sender)
+        got = codec.parse(data, _parser(dialect), frozenset((msg_id,)))
+        ref, clean = _pymavlink_parse(data, dialect)
+        assert clean and got is not None and len(got) == 1
+        mid, src_sys, src_comp, values = got[0]
+        assert (mid, src_sys, src_comp) == (msg_id, sender.srcSystem, sender.srcComponent)
+        want = codec.wire_values(ref[0])
+        trim = [v.rstrip(b"\x00") if isinstance(v, bytes) else v for v in values]    # char fields: NUL-padded
+        assert len(values) == len(want) and all(_same_value(a, b) for a, b in zip(trim, want))
+        for name in cls.fieldnames:
+            v = values[wire_index(msg_id, name, dialect)]
+            if name in chars:
+                assert v.rstrip(b"\x00") == getattr(ref[0], "_" + name + "_raw")
+            else:
+                r = getattr(ref[0], name)
+                assert _same_value(v, r[0] if isinstance(r, list) else r), (cls.msgname, name)
+
+
+def test_wire_index_of_the_hot_path_fields():
+    assert [wire_index(mav.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, f) for f in
+            ("time_boot_ms", "q", "body_roll_rate", "thrust", "target_system", "type_mask")] == [0, 1, 5, 8, 9, 11]
+    assert [wire_index(mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, f) for f in ("time_boot_ms", "x", "vx")] == [0, 1, 4]
+    with pytest.raises(KeyError, match="no field 'w'"):
+        wire_index(mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, "w")
 
 
 @pytest.mark.parametrize("dialect", [mav, mav_ap], ids=["common", "ardupilotmega"])
@@ -275,10 +313,13 @@ def test_offboard_link_counts_fuzz_exactly_as_pymavlink_alone():
     """The same 20,000 mutated datagrams through a link with the lean codec and one without: identical counters
     and identical delivered messages."""
     datagrams = _mutations(random.Random(11), _base_datagrams(), 20000)
+    values_ids = frozenset((mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                            mav.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET))
     results = []
     for lean in (True, False):
         got = []
-        link = MavlinkLink(parse_url("udpout://127.0.0.1:9"), lambda m, t: got.append(m))
+        link = MavlinkLink(parse_url("udpout://127.0.0.1:9"), lambda m, t: got.append(m),
+                           on_values=lambda v, t: got.append(v), values_ids=values_ids)
         if not lean:
             link._codec = None
         for i, d in enumerate(datagrams):
@@ -286,10 +327,12 @@ def test_offboard_link_counts_fuzz_exactly_as_pymavlink_alone():
             if i == 5000:
                 link.lock_peer(1, 1)
         assert link.stats.accounted
-        results.append((link.stats.as_dict(), [(m.get_type(), m.get_seq(), str(m)) for m in got]))
+        results.append((link.stats.as_dict(), [m if isinstance(m, tuple) else (m.get_type(), m.get_seq(), str(m))
+                                               for m in got]))
     assert results[0][0] == results[1][0]
-    assert results[0][1] == results[1][1]
+    assert repr(results[0][1]) == repr(results[1][1])           # repr: NaN values compare equal
     assert results[0][0]["dg_ok"] > 1000 and results[0][0]["dg_bad"] > 1000
+    assert sum(isinstance(m, tuple) and m[0] in values_ids for m in results[0][1]) > 1000
 
 
 def test_a_decoded_message_can_be_packed_again():
