@@ -15,9 +15,10 @@ the pacer drops the backlog instead of racing to catch up (simulated time then r
    sample's. Samples come at the rate the peer set for LOCAL_POSITION_NED with MAV_CMD_SET_MESSAGE_INTERVAL
    (default: PX4's onboard rate, 30 Hz); the interval is rounded to whole physics steps, at least 1 ms.
    A sample is ONE datagram. The mock packetises as ArduPilot does (UDP datagrams of whole MAVLink packets, at
-   most MAX_DATAGRAM_BYTES, 1472): everything a run of physics steps emits goes out in the datagram that ends the
-   run at a sample, i.e. the streams emitted since the previous sample, then at T the sample, then the other
-   streams due at T. Its own datagram each: a reply to a peer's datagram (COMMAND_ACK, TIMESYNC, PARAM_VALUE,
+   most MAX_DATAGRAM_BYTES, 1472): everything a run of physics steps emits goes out in the datagram that the
+   run's sample at T closes, i.e. the other streams due at the previous sample's instant, the streams emitted
+   since, then the sample, which goes out as soon as it is packed (the streams due at T after it are packed
+   while the peer computes its answer, and open the next datagram). Its own datagram each: a reply to a peer's datagram (COMMAND_ACK, TIMESYNC, PARAM_VALUE,
    texts), a re-sent sample (one datagram) or HEARTBEAT, and at t = 0 everything but the sample (so a peer
    hears the first HEARTBEAT apart from the first sample). Real-time mode sends one message per datagram (as
    PX4 does).

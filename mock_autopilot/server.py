@@ -7,8 +7,8 @@ Wire behaviour (PX4 SITL unless `autopilot="ardupilot"`): system id 1, component
 sends everything to the remote address (default 127.0.0.1:14540) and to every peer that has sent it a valid
 MAVLink packet. All timestamps are SIMULATED time (see clock.py). Texts (commander outbox, `statustext`) go out
 as STATUSTEXT; longer than 50 characters as MAVLink 2 STATUSTEXT chunks (as PX4). Real time: one message per
-datagram (as PX4). Lockstep: what a run of physics steps emits goes out as one datagram ending with the run's
-sample (ArduPilot-style packetising, clock.py 1.), so a lockstep tick is one datagram each way. Unsigned hot
+datagram (as PX4). Lockstep: what a run of physics steps emits goes out as one datagram that the run's sample
+closes (ArduPilot-style packetising, clock.py 1.), so a lockstep tick is one datagram each way. Unsigned hot
 messages are packed and parsed by the lean codec (offboard/mavcodec.py), everything else by pymavlink.
 
 Signing (`MockOptions.signing_key`, offboard/mavsign.py): everything sent is signed; received packets are
@@ -211,6 +211,10 @@ class MockAutopilot:
         self._packetise = bool(o.lockstep)           # lockstep: what a step run emits goes out as one datagram
         self._batch: list | None = None              # (packed frame, message id, sample_ms) waiting for _flush_tx
         self._sample_emitted = False                 # a sample went into the open batch
+        self._run_batch = False                      # the open batch is a step run's (not a one-off's)
+        self._carry: list | None = None              # emitted after a run's closing sample: opens the next batch
+                                                     # (what goes out before that takes it along, ahead of it)
+        self._carry_us = -1                          # when the current run's batch became such a carry
         self._dests: list = []
         if o.remote is not None:
             self._dests.append(tuple(o.remote))
@@ -386,8 +390,10 @@ class MockAutopilot:
 
     def _advance_to(self, target_us: int | None, stop_at_sample: bool = False) -> None:
         """Step physics until t_us reaches target_us (None: forever) or, if stop_at_sample, a sample went out.
-        Lockstep (packetise): everything a run of steps emits goes out as one datagram (per MTU), flushed at each
-        sample emitted (clock.py 1.); a sample the tx faults drop or delay is not awaited, so stepping goes on."""
+        Lockstep (packetise): everything a run of steps emits goes out as one datagram (per MTU) that a sample
+        closes (clock.py 1.): the sample's datagram goes out as soon as the sample is packed, and what is emitted
+        after it at the same instant (the other streams due then) is carried into the next run's datagram. A
+        sample the tx faults drop or delay is not awaited, so stepping goes on."""
         if self._wall_used:
             self._unfreeze()
         self._stepping = True
@@ -397,15 +403,29 @@ class MockAutopilot:
                 self._step_to(target_us, stop_at_sample)
                 return
             while True:
-                self._batch = []
+                self._batch, self._carry = (self._carry if self._carry is not None else []), None
+                self._run_batch = True
                 try:
                     at_target = self._step_to(target_us, stop_at_sample)
                 finally:
-                    self._flush_tx()
+                    self._run_batch = False
+                    if self._carry_us == self.t_us:   # the run ended at the sample that closed its datagram
+                        self._carry, self._batch = self._batch, None
+                    else:
+                        self._flush_tx()
+                    self._carry_us = -1
                 if at_target or not stop_at_sample or self._sample_sent:
                     return
         finally:
             self._stepping = False
+
+    def _sample_closed(self) -> None:
+        """The sample just packed closes its step run's datagram: send that now (the rest of the instant's streams
+        are packed after it, while the peer computes its answer, and go out with the next run)."""
+        if self._run_batch:
+            self._flush_tx()
+            self._batch = []
+            self._carry_us = self.t_us
 
     def _step_to(self, target_us: int | None, stop_at_sample: bool) -> bool:
         """The physics loop; True if it reached target_us, False if it stopped at a sample (released, or emitted
@@ -483,13 +503,17 @@ class MockAutopilot:
             if sample_ms is not None:
                 self._sample_emitted = True
             return
+        if self._carry:              # packed before this one: on the wire first (sequence, signing timestamps)
+            self._batch, self._carry = self._carry, None
+            self._flush_tx()
         self._send_datagram(buf, msg_id, sample_ms)
 
     def _open_batch(self) -> bool:
-        """Lockstep: collect what is sent from now on into one datagram (joins an open batch); True if opened."""
+        """Lockstep: collect what is sent from now on into one datagram (joins an open batch; starts with what a
+        step run carried, which was packed before); True if opened."""
         if self._batch is not None or not self._packetise:
             return False
-        self._batch = []
+        self._batch, self._carry = (self._carry if self._carry is not None else []), None
         return True
 
     def _close_batch(self, opened: bool) -> None:

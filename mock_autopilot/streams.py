@@ -9,7 +9,8 @@ Streams (PX4 mavlink_main.cpp MAVLINK_MODE_ONBOARD rates; change them with MAV_C
   A STATE SAMPLE (ATTITUDE_QUATERNION and LOCAL_POSITION_NED with one timestamp, ODOMETRY with them when its
   own stream is due; clock.py 1.) goes out at the LOCAL_POSITION_NED rate; ATTITUDE_QUATERNION's timer restarts
   with each sample, so it is not sent twice, and ODOMETRY only ever goes out in a sample while samples stream.
-  In lockstep a sample is one datagram, with whatever else the steps up to it emitted (server.py packetises).
+  In lockstep a sample is one datagram, with whatever else the steps up to it emitted; it closes its datagram
+  (server.py packetises: the other streams due at its instant go out in the next one).
   ODOMETRY: frame LOCAL_NED, child frame BODY_FRD, position NED, velocity in body FRD (as PX4), body rates.
   LOCAL_POSITION_NED: position and velocity NED.
 
@@ -129,6 +130,7 @@ class Streams:
                 due = lpn[1]
                 lpn[1] = due + lpn[0] if due + lpn[0] > t else t + lpn[0]
                 self.emit_sample()
+                self._srv._sample_closed()
             nxt = lpn[1]
         for st, emit in self._active:
             due = st[1]

@@ -170,8 +170,9 @@ class DatagramPeer(Peer):
 
 async def test_lockstep_sample_is_one_datagram_and_odometry_keeps_its_rate():
     """Packetising (clock.py 1.): a tick is one datagram holding the sample (ATTITUDE_QUATERNION and
-    LOCAL_POSITION_NED of one stamp, once each) and what the steps since the previous sample emitted; ODOMETRY,
-    not asked for, streams at PX4's 30 Hz, only inside samples and with their stamp."""
+    LOCAL_POSITION_NED of one stamp, once each), which closes it, and what the mock emitted since the previous
+    sample (the streams due at that sample's instant first); ODOMETRY, not asked for, streams at PX4's 30 Hz, only
+    inside samples and with their stamp."""
     mock = MockAutopilot(MockOptions(bind=("127.0.0.1", 0), remote=None, lockstep=True, seed=1))
     await mock.start()
     try:
@@ -189,6 +190,8 @@ async def test_lockstep_sample_is_one_datagram_and_odometry_keeps_its_rate():
                                                        mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, SAMPLE_US, 0, 0, 0,
                                                        0, 0))
             state["k"] += 1
+            if state["k"] % 7 == 0:                       # a reply goes out at once, between the tick datagrams
+                peer.send(peer.mav.timesync_encode(0, state["k"]))
             peer.send(peer.attitude_target(0.2, t_ms=m.time_boot_ms))
             if state["k"] >= n and not done.done():
                 done.set_result(None)
@@ -201,17 +204,32 @@ async def test_lockstep_sample_is_one_datagram_and_odometry_keeps_its_rate():
     samples = [d for d in peer.datagrams if any(t == "LOCAL_POSITION_NED" for t, _ in d)]
     assert len(samples) >= n
     odometry = 0
+    carried = 0
+    prev_stamp = None
     for d in samples[2:]:                                 # after the first (t = 0) and the interval change
         kinds = [t for t, _ in d]
         stamp = [s for t, s in d if t == "LOCAL_POSITION_NED"][0]
         assert kinds.count("LOCAL_POSITION_NED") == 1 and kinds.count("ATTITUDE_QUATERNION") == 1, d
+        assert kinds[-1] == "LOCAL_POSITION_NED", d                       # the sample closes its datagram
+        stamps = [s for t, s in d if s != 0]                                # 0: a message without a stamp
+        assert stamps == sorted(stamps) and (prev_stamp is None or stamps[0] >= prev_stamp), d   # time order
+        carried += prev_stamp is not None and stamps[0] == prev_stamp     # due at the previous sample's instant
+        prev_stamp = stamp
         assert all(s == stamp for t, s in d if t in ("ATTITUDE_QUATERNION", "ODOMETRY")), d
         odometry += kinds.count("ODOMETRY")
     assert not any("ODOMETRY" in [t for t, _ in d] for d in peer.datagrams if d not in samples)
     span_s = (samples[-1][-1][1] - samples[2][-1][1]) / 1000.0
     assert abs(odometry / span_s - 30.0) < 2.0, (odometry, span_s)
-    # a tick is one datagram: the COMMAND_ACK and the t = 0 streams are the only others
-    assert len(peer.datagrams) - len(samples) < 20, len(peer.datagrams) - len(samples)
+    assert carried > len(samples) // 10              # ATTITUDE and GLOBAL_POSITION_INT every 20 ms, at a sample
+    # on the wire in the order packed: consecutive sequence numbers (also across the replies sent at once)
+    seqs = [m.get_seq() for m in peer.msgs]
+    replies = sum(m.get_type() == "TIMESYNC" for m in peer.msgs)
+    assert replies >= n // 7 - 1
+    assert all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:])), [
+        (k, a, b) for k, (a, b) in enumerate(zip(seqs, seqs[1:])) if (b - a) % 256 != 1][:5]
+    # a tick is one datagram: the COMMAND_ACK, the TIMESYNC replies (each with the streams carried ahead of it, if
+    # any) and the t = 0 streams are the only others
+    assert len(peer.datagrams) - len(samples) - 2 * replies < 20, (len(peer.datagrams) - len(samples), replies)
     assert mock.stats.tx_datagrams < mock.stats.tx / 2
 
 
