@@ -56,7 +56,7 @@ _LPN, _AQ, _HB = (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG
 _AQ_T, _AQ_Q, _AQ_W = (wire_index(_AQ, f) for f in ("time_boot_ms", "q1", "rollspeed"))
 _LPN_T, _LPN_P, _LPN_V = (wire_index(_LPN, f) for f in ("time_boot_ms", "x", "vx"))
 # the other messages we read (everything else, e.g. the autopilot's ATTITUDE or GLOBAL_POSITION_INT streams, is
-# dropped at the first look)
+# only checked and counted by the link, not decoded)
 _READ = frozenset((mavlink.MAVLINK_MSG_ID_TIMESYNC, mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_COMMAND_ACK,
                    mavlink.MAVLINK_MSG_ID_STATUSTEXT, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
                    mavlink.MAVLINK_MSG_ID_DEBUG_VECT, mavlink.MAVLINK_MSG_ID_PARAM_VALUE))
@@ -124,7 +124,7 @@ class FlightRunner:
         self.latency_ns = latency_ns
         self.signing = signing
         self.link = MavlinkLink(self.endpoint, self._on_message, signing=signing, on_values=self._on_sample_values,
-                                values_ids=frozenset((_AQ, _LPN)))
+                                values_ids=frozenset((_AQ, _LPN)), reads=_READ | {_HB})
         self.assembler = StateAssembler(self.ms.state_check.quaternion_tolerance)
         self.check = StateCheck(self.ms.state_check)
         self._last_sample_t: Optional[float] = None    # autopilot time of the newest sample seen

@@ -25,7 +25,9 @@ pure-Python fallback otherwise).
   (arrays expanded, trailing-zero-truncated fields as 0, char fields as NUL-padded bytes; `wire_index` gives a
   field's position). That is the
   state sample's and the setpoint's path: no header object, no message object. `Codec.wire_values(msg)` gives
-  the same values of a message object (pymavlink's path: signed links, MAVLink 1). The lean path takes a datagram only if ALL of it is a run of complete, unsigned MAVLink 2 frames; a frame
+  the same values of a message object (pymavlink's path: signed links, MAVLink 1). With `reads` (the ids the
+  receiver reads), a frame of any other message of the dialect is only checked (CRC), not decoded: it comes as
+  `(msg_id, src_system, src_component, None)`, for counting. The lean path takes a datagram only if ALL of it is a run of complete, unsigned MAVLink 2 frames; a frame
   of a hot id must have a good CRC (it is decoded here, into the dialect's own message class with every attribute
   pymavlink's `decode` sets), any other frame is decoded by `parser.decode` (pymavlink, unknown ids included). On
   anything else (a MAVLink 1 or signed frame, garbage, truncation, a bad CRC, a decode error) it returns None and
@@ -89,7 +91,7 @@ class _Spec:
     """One message id: pymavlink's class and its tables, plus the generated pack / decode functions."""
 
     __slots__ = ("cls", "lean_cls", "msg_id", "extra", "unpacker", "size", "zeros", "id_bytes", "wire_values",
-                 "wire_from_fields", "build")
+                 "wire_from_fields", "build", "fields_are_wire")
 
     def __init__(self, cls) -> None:
         self.cls = cls
@@ -101,6 +103,9 @@ class _Spec:
         self.id_bytes = bytes((cls.id & 0xFF, (cls.id >> 8) & 0xFF, cls.id >> 16))
         self.lean_cls = _lean_class(cls)
         self.wire_values, self.wire_from_fields, self.build = _generate(cls, self.lean_cls)
+        # no arrays, declaration order = wire order (MAVLink sorts by type size): the fields are the wire values
+        self.fields_are_wire = list(cls.ordered_fieldnames) == list(cls.fieldnames) and all(
+            n == 1 for n in cls.lengths)
 
 
 class _Payload:
@@ -190,6 +195,7 @@ class Codec:
         for i in ids:
             self._specs[i] = _Spec(dialect.mavlink_map[i])
         self.ids = frozenset(self._specs)
+        self._extras = {i: bytes((c.crc_extra,)) for i, c in dialect.mavlink_map.items()}   # for skipped frames
 
     # --- packing ----------------------------------------------------------------------------------------------
 
@@ -210,7 +216,8 @@ class Codec:
         """The frame of the message `cls(*fields)` would be (fields in declaration order, arrays as sequences),
         without making it; KeyError if msg_id is not one of this codec's ids."""
         spec = self._specs[msg_id]
-        return self.frame(spec, spec.wire_from_fields(fields), seq, src_system, src_component)
+        return self.frame(spec, fields if spec.fields_are_wire else spec.wire_from_fields(fields), seq, src_system,
+                          src_component)
 
     @staticmethod
     def frame(spec: _Spec, values: tuple, seq: int, src_system: int, src_component: int) -> bytes:
@@ -226,11 +233,14 @@ class Codec:
 
     # --- parsing ----------------------------------------------------------------------------------------------
 
-    def parse(self, data: bytes, parser, values_ids: frozenset = frozenset()) -> Optional[list]:
+    def parse(self, data: bytes, parser, values_ids: frozenset = frozenset(),
+              reads: Optional[frozenset] = None) -> Optional[list]:
         """The messages of one datagram as `parser.parse_buffer(data)` gives them, if the whole datagram is clean
         unsigned MAVLink 2; None otherwise (parse it with pymavlink then). `parser` decodes the non-hot frames.
         Frames of `values_ids` (a subset of this codec's ids) come as (msg_id, src_system, src_component, values)
-        tuples."""
+        tuples. With `reads`, a frame of a dialect message that is in neither set is only checked (CRC) and comes
+        as (msg_id, src_system, src_component, None): not decoded."""
+        extras = self._extras
         n = len(data)
         if n < HEADER_LEN_V2 + CRC_LEN:
             return None
@@ -246,6 +256,12 @@ class Codec:
             if end > n:
                 return None                              # truncated
             msg_id = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+            if reads is not None and msg_id not in reads and msg_id not in values_ids and msg_id in extras:
+                if crc16(extras[msg_id], crc16(data[i + 1:end - 2])) != data[end - 2] | (data[end - 1] << 8):
+                    return None                          # bad CRC: pymavlink says BAD_DATA
+                out.append((msg_id, data[i + 5], data[i + 6], None))
+                i = end
+                continue
             spec = specs.get(msg_id)
             if spec is None:
                 try:

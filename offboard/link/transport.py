@@ -153,15 +153,19 @@ class MavlinkLink:
 
     `on_values(values, t_rx_ns)`, with `values_ids`, takes the messages of those ids instead of on_message, as
     (msg_id, src_system, src_component, flat wire-order field values) tuples (`mavcodec.wire_index` gives a
-    field's position), whichever parser read them: the hot state sample without making message objects."""
+    field's position), whichever parser read them: the hot state sample without making message objects.
+    `reads` (None: all) are the ids on_message is given; other good messages from the peer are counted
+    (rx_messages) but neither delivered nor, on the lean path, decoded (the streams the program ignores)."""
 
     def __init__(self, endpoint: Endpoint, on_message: MessageHandler, source_system: int = 245,
                  source_component: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER, signing=None,
-                 on_values: Optional[ValuesHandler] = None, values_ids: frozenset = frozenset()) -> None:
+                 on_values: Optional[ValuesHandler] = None, values_ids: frozenset = frozenset(),
+                 reads: Optional[frozenset] = None) -> None:
         self.endpoint = endpoint
         self.on_message = on_message
         self.on_values = on_values
         self.values_ids = frozenset(values_ids) if on_values is not None else frozenset()
+        self.reads = frozenset(reads) if reads is not None else None
         self._wire_values = codec_for(mavlink).wire_values
         self.stats = LinkStats()
         self.peer_system: Optional[int] = None
@@ -310,7 +314,7 @@ class MavlinkLink:
             self._remote = addr              # reply to whoever talks to us until the autopilot is found
         parser = self._rx
         codec = self._codec
-        msgs = codec.parse(data, parser, self.values_ids) if codec is not None else None    # clean unsigned v2
+        msgs = codec.parse(data, parser, self.values_ids, self.reads) if codec is not None else None   # clean v2
         if msgs is not None:
             self._addr = addr
             outcome = self._deliver(msgs, t_rx_ns)
@@ -387,6 +391,7 @@ class MavlinkLink:
         outcome = 1
         peer_sys, peer_comp = self.peer_system, self.peer_component
         values_ids = self.values_ids
+        reads = self.reads
         for m in msgs:
             if type(m) is tuple:                 # the lean codec's values of a values_ids message
                 if peer_sys is not None and (m[1] != peer_sys or m[2] != peer_comp):
@@ -397,6 +402,8 @@ class MavlinkLink:
                 st.rx_messages += 1
                 if outcome == 1:
                     outcome = 0
+                if m[3] is None:                 # a message we do not read: checked and counted only
+                    continue
                 try:
                     self.on_values(m, t_rx_ns)
                 except Exception:
@@ -429,6 +436,8 @@ class MavlinkLink:
             st.rx_messages += 1
             if outcome == 1:
                 outcome = 0
+            if reads is not None and mid not in reads and mid not in values_ids:
+                continue
             try:
                 if mid in values_ids:             # read by pymavlink (signed, MAVLink 1): the same values
                     self.on_values((mid, h.srcSystem, h.srcComponent, self._wire_values(m)), t_rx_ns)

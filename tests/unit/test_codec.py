@@ -35,6 +35,11 @@ def _value(rng: random.Random, ftype: str, zero: bool):
 
 def _random_message(cls, rng: random.Random, zero_tail: bool = False):
     """A message of class cls with random field values; zero_tail: the last declared fields 0 (truncation)."""
+    return cls(*_random_fields(cls, rng, zero_tail))
+
+
+def _random_fields(cls, rng: random.Random, zero_tail: bool = False) -> list:
+    """Random constructor arguments of message class cls (see _random_message)."""
     values = []
     n = len(cls.fieldnames)
     for i, (name, ftype) in enumerate(zip(cls.fieldnames, cls.fieldtypes)):
@@ -48,7 +53,7 @@ def _random_message(cls, rng: random.Random, zero_tail: bool = False):
             values.append(_value(rng, ftype, zero))
         else:
             values.append([_value(rng, ftype, zero) for _ in range(length)])
-    return cls(*values)
+    return values
 
 
 def _same_value(a, b) -> bool:
@@ -162,10 +167,12 @@ def test_every_lean_capable_message_of_the_dialect(dialect):
     for msg_id in ids:
         cls = dialect.mavlink_map[msg_id]
         for k in range(4):
-            msg = _random_message(cls, rng, zero_tail=k == 1)
+            fields = _random_fields(cls, rng, zero_tail=k == 1)
+            msg = cls(*fields)
             sender.seq = (sender.seq + 1) & 0xFF
             want = msg.pack(sender)
             assert codec.pack(msg, sender) == want, cls.msgname
+            assert codec.pack_fields(msg_id, fields, sender.seq, 1, 1) == want, cls.msgname
             got = codec.parse(want, _parser(dialect))
             ref, clean = _pymavlink_parse(want, dialect)
             assert clean and got is not None, cls.msgname
@@ -315,11 +322,13 @@ def test_offboard_link_counts_fuzz_exactly_as_pymavlink_alone():
     datagrams = _mutations(random.Random(11), _base_datagrams(), 20000)
     values_ids = frozenset((mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
                             mav.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET))
+    reads = frozenset((mav.MAVLINK_MSG_ID_HEARTBEAT, mav.MAVLINK_MSG_ID_STATUSTEXT, mav.MAVLINK_MSG_ID_TIMESYNC,
+                       mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE))           # not ODOMETRY, COMMAND_LONG, DEBUG_VECT
     results = []
     for lean in (True, False):
         got = []
         link = MavlinkLink(parse_url("udpout://127.0.0.1:9"), lambda m, t: got.append(m),
-                           on_values=lambda v, t: got.append(v), values_ids=values_ids)
+                           on_values=lambda v, t: got.append(v), values_ids=values_ids, reads=reads)
         if not lean:
             link._codec = None
         for i, d in enumerate(datagrams):
@@ -333,6 +342,25 @@ def test_offboard_link_counts_fuzz_exactly_as_pymavlink_alone():
     assert repr(results[0][1]) == repr(results[1][1])           # repr: NaN values compare equal
     assert results[0][0]["dg_ok"] > 1000 and results[0][0]["dg_bad"] > 1000
     assert sum(isinstance(m, tuple) and m[0] in values_ids for m in results[0][1]) > 1000
+    delivered = {m[0] for m in results[0][1]}          # message ids (values) and type names (messages)
+    assert delivered >= {"HEARTBEAT", "TIMESYNC"} and not delivered & {"ODOMETRY", "COMMAND_LONG", "DEBUG_VECT"}
+
+
+def test_messages_not_read_are_checked_and_counted_not_delivered():
+    """`reads`: the sample datagram's ODOMETRY, STATUSTEXT and DEBUG_VECT are counted as received from the peer
+    but not delivered (nor decoded); a bad CRC on one of them still drops the datagram."""
+    data = _sample_datagram()
+    got = []
+    link = MavlinkLink(parse_url("udpout://127.0.0.1:9"), lambda m, t: got.append(m.get_type()),
+                       reads=frozenset((mav.MAVLINK_MSG_ID_HEARTBEAT, mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                                        mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)))
+    link._datagram(data, ("127.0.0.1", 9), 0)
+    assert got == ["ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "HEARTBEAT", "EXTENDED_SYS_STATE"]
+    assert link.stats.rx_messages == 7 and link.stats.dg_ok == 1
+    bad = bytearray(data)
+    bad[-3] ^= 0xFF                                      # DEBUG_VECT's payload: its CRC no longer matches
+    link._datagram(bytes(bad), ("127.0.0.1", 9), 1)
+    assert link.stats.dg_bad == 1 and link.stats.rx_messages == 7 and len(got) == 4
 
 
 def test_a_decoded_message_can_be_packed_again():
