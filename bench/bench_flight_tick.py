@@ -3,13 +3,14 @@
 A `FlightRunner` for the paper's spiral mission (SMC+DO, attitude output, 250 Hz) is fed a synthetic telemetry
 stream with the mock's message mix (per 4 ms state sample: ATTITUDE_QUATERNION, ODOMETRY, LOCAL_POSITION_NED;
 ATTITUDE at 100 Hz, GLOBAL_POSITION_INT at 50 Hz, DEBUG_VECT DIST_F / DIST_T at 10 Hz) in the tracking phase,
-through `_on_message` as the link delivers them: state assembly, checks, reference, controller, setpoint, log row.
-The link's send is replaced by a counter (no packing, no socket: that is the link layer's cost), the log is
-written to a temporary file. Reports CPU us per tick in total, in the controller (`controller.update`), and
-outside both (the part this bench is about); and the median per tick, outside the controller, before the setpoint
-is sent (first state message -> send: on the lockstep loop's critical path) and after it (the log row: done while
-the autopilot steps). No sockets, no mock process; a hot loop (in a real loop each tick starts with cold caches
-and takes longer); numbers depend on the machine.
+packed as the lockstep mock sends it (one datagram per sample, which the sample closes; the other streams of a
+sample's instant at the head of the next one) and handed to the link's datagram handler as the socket would:
+parsing, state assembly, checks, reference, controller, setpoint, log row. The link's send is replaced by a
+counter (no packing, no socket), the log is written to a temporary file. Reports CPU us per tick in total, in the
+controller (`controller.update`), and outside both (the part this bench is about); and the median per tick,
+outside the controller, before the setpoint is sent (datagram in -> send: on the lockstep loop's critical path)
+and after it (the log row: done while the autopilot steps). No sockets, no mock process; a hot loop (in a real
+loop each tick starts with cold caches and takes longer); numbers depend on the machine.
 
     python bench/bench_flight_tick.py [--ticks 7500] [--repeats 5]
 
@@ -54,15 +55,20 @@ def _mission(tmp: Path) -> Path:
     return p
 
 
-def _msg(m, src=(1, 1)):
-    """A message as the link delivers it (header with the autopilot's system and component)."""
-    m._header.srcSystem, m._header.srcComponent = src
-    return m
+_SENDER = mavlink.MAVLink(None, 1, 1)          # the autopilot: system 1, component 1
 
 
-def telemetry(ticks: int, traj) -> list[list]:
-    """Per tick the messages of one 4 ms period, the vehicle near the reference with a small tilt."""
+def _msg(m) -> bytes:
+    """A message packed as the autopilot sends it."""
+    buf = m.pack(_SENDER)
+    _SENDER.seq = (_SENDER.seq + 1) & 0xFF
+    return bytes(buf)
+
+
+def telemetry(ticks: int, traj) -> list[bytes]:
+    """Per tick the datagram of one 4 ms period, the vehicle near the reference with a small tilt."""
     out = []
+    carried = b""
     for k in range(ticks):
         t_ms = 4 * (k + 1)
         t = t_ms * 1e-3
@@ -75,18 +81,19 @@ def telemetry(ticks: int, traj) -> list[list]:
         q = [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
              cr * cp * sy - sr * sp * cy]
         rates = (0.15 * math.cos(3.0 * t), -0.08 * math.sin(2.0 * t), ref.yaw_rate_rad_s)
-        msgs = [_msg(mavlink.MAVLink_attitude_quaternion_message(t_ms, *q, *rates, [0.0] * 4)),
-                _msg(mavlink.MAVLink_odometry_message(t_ms * 1000, 1, 8, x, y, z, q, vx, vy, vz, *rates,
-                                                      [math.nan] * 21, [math.nan] * 21, 0, 0, 0)),
-                _msg(mavlink.MAVLink_local_position_ned_message(t_ms, x, y, z, vx, vy, vz))]
+        sample = (_msg(mavlink.MAVLink_attitude_quaternion_message(t_ms, *q, *rates, [0.0] * 4))
+                  + _msg(mavlink.MAVLink_odometry_message(t_ms * 1000, 1, 8, x, y, z, q, vx, vy, vz, *rates,
+                                                          [math.nan] * 21, [math.nan] * 21, 0, 0, 0))
+                  + _msg(mavlink.MAVLink_local_position_ned_message(t_ms, x, y, z, vx, vy, vz)))
+        out.append(carried + sample)
+        carried = b""
         if t_ms % 10 < 4:
-            msgs.append(_msg(mavlink.MAVLink_attitude_message(t_ms, roll, pitch, yaw, *rates)))
+            carried += _msg(mavlink.MAVLink_attitude_message(t_ms, roll, pitch, yaw, *rates))
         if t_ms % 20 < 4:
-            msgs.append(_msg(mavlink.MAVLink_global_position_int_message(t_ms, 0, 0, 0, 0, 0, 0, 0, 0)))
+            carried += _msg(mavlink.MAVLink_global_position_int_message(t_ms, 0, 0, 0, 0, 0, 0, 0, 0))
         if t_ms % 100 < 4:
-            msgs.append(_msg(mavlink.MAVLink_debug_vect_message(b"DIST_F", t_ms * 1000, 0.3, -0.2, 0.1)))
-            msgs.append(_msg(mavlink.MAVLink_debug_vect_message(b"DIST_T", t_ms * 1000, 0.01, 0.0, -0.01)))
-        out.append(msgs)
+            carried += _msg(mavlink.MAVLink_debug_vect_message(b"DIST_F", t_ms * 1000, 0.3, -0.2, 0.1))
+            carried += _msg(mavlink.MAVLink_debug_vect_message(b"DIST_T", t_ms * 1000, 0.01, 0.0, -0.01))
     return out
 
 
@@ -103,8 +110,8 @@ def make_runner(tmp: Path):
         return True
 
     runner.link.send = send
-    hb = _msg(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0, 3))
-    runner.autopilot = detect(hb)
+    runner.autopilot = detect(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+                                                                0, 0, 0, 3))
     runner.target = (1, 1)
     runner.core = core = FlightCore(mission, ctrl, runner.plan, runner.autopilot, runner.target, hover)
     runner.log = FlightLog(mission.file.log_path)
@@ -136,20 +143,18 @@ def run_once(tmp: Path, ticks: int, stream=None, check: bool = True) -> dict:
         return True
 
     ctrl.update, runner.link.send = timed_update, send
-    on_message = runner._on_message
+    datagram = runner.link._datagram              # what the link's socket protocol calls for each datagram
+    addr = ("127.0.0.1", 14580)
     clock = time.process_time_ns
-    pre, post = [], []                       # per tick: first message -> setpoint sent -> the sample's last message
+    pre, post = [], []                       # per tick: datagram in -> setpoint sent -> datagram done
     t0 = clock()
-    for msgs in stream:
+    for data in stream:
         c0 = ctrl_ns[0]
         w0 = wall()
-        for m in msgs[:3]:                   # ATTITUDE_QUATERNION, ODOMETRY, LOCAL_POSITION_NED (answered)
-            on_message(m, 0)
+        datagram(data, addr, w0)
         w1 = wall()
         pre.append(t_send[0] - w0 - (ctrl_ns[0] - c0))
         post.append(w1 - t_send[0])
-        for m in msgs[3:]:
-            on_message(m, 0)
     total_ns = clock() - t0
     runner.log.close()
     n = runner.ticks
