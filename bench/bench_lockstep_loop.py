@@ -10,7 +10,7 @@ bench/results_lockstep_loop.json. Never gated in CI.
     python bench/bench_lockstep_loop.py [--runs 3] [--rate-hz 250] [--law smc_do] [--pin] [--streams-off]
 
 The two processes hand the turn to each other once per sample; on a 2-core machine Linux sometimes runs both on
-one core (then nothing overlaps: ~2.5 s here) and sometimes on two (~1.8 s). `--pin` puts the mock on CPU 0 and
+one core (then nothing overlaps: ~2.5 s here) and sometimes on two (~1.45 s). `--pin` puts the mock on CPU 0 and
 the offboard program on CPU 1 (taskset's job, done with os.sched_setaffinity) to measure the second case on
 purpose; it writes bench/results_lockstep_loop_pinned.json. `--streams-off` flies with the mission option
 `streams_off` set to the mock's streams the program does not read (UNREAD_STREAMS): fewer messages per tick to
