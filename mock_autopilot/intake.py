@@ -101,6 +101,7 @@ class Intake:
             mav.MAVLINK_MSG_ID_PARAM_SET: self._on_param_set,
             mav.MAVLINK_MSG_ID_TIMESYNC: self._on_timesync,
         }
+        self._values_handlers = {_SAT: self._attitude_target}    # the same messages as wire-order values
 
     def process_datagram(self, data: bytes, addr) -> None:
         """Parse one datagram from addr, count it (exactly one of stats.dgram_*), dispatch its messages."""
@@ -126,18 +127,12 @@ class Intake:
             bad = 1 if p.buf_len() > 0 or not msgs else 0     # truncated / unparsable / empty datagram
         unknown = rejected = 0
         for m in msgs:
-            if type(m) is tuple:                 # the lean codec's values: the lockstep answer (setpoint)
-                peer.rx_ok += 1
-                stats.rx_ok += 1
-                if addr not in self._srv._dests:
-                    self._srv._dests.append(addr)
-                try:
-                    self._attitude_target(m[3], peer)
-                except Exception as exc:         # a handler bug must not kill the endpoint
-                    stats.rx_bad += 1
-                    print(f"mock-autopilot: error handling SET_ATTITUDE_TARGET: {exc!r}", file=sys.stderr)
-                continue
-            msg_id = m.get_msgId()
+            if type(m) is tuple:                 # the lean codec's values of a _VALUES_IDS message (the answer)
+                msg_id, arg = m[0], m[3]
+                h = self._values_handlers.get(msg_id)
+            else:
+                msg_id, arg = m.get_msgId(), m
+                h = self._handlers.get(msg_id)
             if msg_id < 0:
                 if msg_id == mav.MAVLINK_MSG_ID_BAD_DATA:   # bad prefix, CRC, length, or refused by signing
                     if self.signing is not None and is_signing_rejection(m):
@@ -152,13 +147,13 @@ class Intake:
             stats.rx_ok += 1
             if addr not in self._srv._dests:
                 self._srv._dests.append(addr)
-            h = self._handlers.get(msg_id)
             if h is not None:
                 try:
-                    h(m, peer)
+                    h(arg, peer)
                 except Exception as exc:         # a handler bug must not kill the endpoint
                     stats.rx_bad += 1
-                    print(f"mock-autopilot: error handling {m.get_type()}: {exc!r}", file=sys.stderr)
+                    print(f"mock-autopilot: error handling {self._srv._msg_classes[msg_id].msgname}: {exc!r}",
+                          file=sys.stderr)
         if bad:
             peer.rx_bad += bad
             stats.rx_bad += bad

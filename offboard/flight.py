@@ -139,7 +139,7 @@ class FlightRunner:
         self._telemetry_timeout_s = self.ms.safety.telemetry_timeout_s
         self._period_ms = round(1000.0 / self.ms.loop_rate_hz)         # the expected time to the next sample
         self.handover_reason: Optional[str] = None
-        self._early: list = []                         # state sample values that came before the autopilot's HEARTBEAT
+        self._early: list = []                         # state sample values that came before the FlightCore
         self.core: Optional[FlightCore] = None
         self.autopilot: Optional[Autopilot] = None
         self.target = (1, 1)
@@ -610,7 +610,7 @@ class FlightRunner:
         self.say(f"offboard: found {ap.name} (system {self.target[0]}), mode {ap.mode_name(self.custom_mode)}")
         self.core = FlightCore(self.mission, self.controller, self.plan, self.autopilot, self.target,
                                self.hover_thrust)
-        # a state sample that came before the HEARTBEAT: answer it now (a lockstep autopilot waits for that)
+        # a state sample that came before the core: answer it now (a lockstep autopilot waits for that)
         early, self._early = self._early, []
         for values in early:
             if values[1:3] == self.target:

@@ -19,15 +19,15 @@ pure-Python fallback otherwise).
   not store the packed header / buffer back into `msg` (nobody reads them on the sending side). A field value out
   of its type's range raises struct.error, as pymavlink's pack does. `pack_fields(msg_id, fields, ...)` packs
   straight from the constructor's arguments, without making the message (the mock's per-tick streams).
-- `Codec.parse(data, parser, values_ids)`: the list of messages `parser.parse_buffer(data)` would give for one
-  datagram, or None. A message whose id is in `values_ids` comes as a VALUES tuple instead of a message object:
-  `(msg_id, src_system, src_component, values)`, values being the flat wire-order tuple the struct unpacks
-  (arrays expanded, trailing-zero-truncated fields as 0, char fields as NUL-padded bytes; `wire_index` gives a
-  field's position). That is the
-  state sample's and the setpoint's path: no header object, no message object. `Codec.wire_values(msg)` gives
-  the same values of a message object (pymavlink's path: signed links, MAVLink 1). With `reads` (the ids the
-  receiver reads), a frame of any other message of the dialect is only checked (CRC), not decoded: it comes as
-  `(msg_id, src_system, src_component, None)`, for counting. The lean path takes a datagram only if ALL of it is a run of complete, unsigned MAVLink 2 frames; a frame
+- `Codec.parse(data, parser, values_ids, skip_ids)`: the list of messages `parser.parse_buffer(data)` would give
+  for one datagram, or None. A message whose id is in `values_ids` comes as a VALUES tuple instead of a message
+  object: `(msg_id, src_system, src_component, values)`, values being the flat wire-order tuple the struct
+  unpacks (arrays expanded, trailing-zero-truncated fields as 0, char fields as NUL-padded bytes; `wire_index`
+  gives a field's position). That is the state sample's and the setpoint's path: no header object, no message
+  object. `Codec.wire_values(msg)` gives the same values of a message object (pymavlink's path: signed links,
+  MAVLink 1). A frame of `skip_ids` (messages of the dialect the receiver does not read) is only checked (CRC),
+  not decoded: it comes as `(msg_id, src_system, src_component, None)`, for counting.
+  The lean path takes a datagram only if ALL of it is a run of complete, unsigned MAVLink 2 frames; a frame
   of a hot id must have a good CRC (it is decoded here, into the dialect's own message class with every attribute
   pymavlink's `decode` sets), any other frame is decoded by `parser.decode` (pymavlink, unknown ids included). On
   anything else (a MAVLink 1 or signed frame, garbage, truncation, a bad CRC, a decode error) it returns None and
@@ -197,6 +197,10 @@ class Codec:
         self.ids = frozenset(self._specs)
         self._extras = {i: bytes((c.crc_extra,)) for i, c in dialect.mavlink_map.items()}   # for skipped frames
 
+    def skip_ids(self, reads: frozenset) -> frozenset:
+        """The dialect's message ids that are not in `reads`: the `skip_ids` of a receiver that reads those."""
+        return frozenset(self._extras) - reads
+
     # --- packing ----------------------------------------------------------------------------------------------
 
     def pack(self, msg, mav) -> Optional[bytes]:
@@ -234,17 +238,17 @@ class Codec:
     # --- parsing ----------------------------------------------------------------------------------------------
 
     def parse(self, data: bytes, parser, values_ids: frozenset = frozenset(),
-              reads: Optional[frozenset] = None) -> Optional[list]:
+              skip_ids: frozenset = frozenset()) -> Optional[list]:
         """The messages of one datagram as `parser.parse_buffer(data)` gives them, if the whole datagram is clean
         unsigned MAVLink 2; None otherwise (parse it with pymavlink then). `parser` decodes the non-hot frames.
         Frames of `values_ids` (a subset of this codec's ids) come as (msg_id, src_system, src_component, values)
-        tuples. With `reads`, a frame of a dialect message that is in neither set is only checked (CRC) and comes
-        as (msg_id, src_system, src_component, None): not decoded."""
-        extras = self._extras
+        tuples, frames of `skip_ids` (dialect ids, see `skip_ids()`) are only checked (CRC) and come as
+        (msg_id, src_system, src_component, None): not decoded."""
         n = len(data)
         if n < HEADER_LEN_V2 + CRC_LEN:
             return None
         specs = self._specs
+        extras = self._extras
         header_cls = self._header_cls
         out = []
         i = 0
@@ -256,8 +260,9 @@ class Codec:
             if end > n:
                 return None                              # truncated
             msg_id = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
-            if reads is not None and msg_id not in reads and msg_id not in values_ids and msg_id in extras:
-                if crc16(extras[msg_id], crc16(data[i + 1:end - 2])) != data[end - 2] | (data[end - 1] << 8):
+            crc = data[end - 2] | (data[end - 1] << 8)
+            if msg_id in skip_ids:                       # not read by the receiver: checked and counted only
+                if crc16(extras[msg_id], crc16(data[i + 1:end - 2])) != crc:
                     return None                          # bad CRC: pymavlink says BAD_DATA
                 out.append((msg_id, data[i + 5], data[i + 6], None))
                 i = end
@@ -271,7 +276,6 @@ class Codec:
                 out.append(m)
                 i = end
                 continue
-            crc = data[end - 2] | (data[end - 1] << 8)
             if crc16(spec.extra, crc16(data[i + 1:end - 2])) != crc:
                 return None                              # bad CRC: pymavlink says BAD_DATA
             start = i + HEADER_LEN_V2

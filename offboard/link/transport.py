@@ -165,8 +165,10 @@ class MavlinkLink:
         self.on_message = on_message
         self.on_values = on_values
         self.values_ids = frozenset(values_ids) if on_values is not None else frozenset()
-        self.reads = frozenset(reads) if reads is not None else None
-        self._wire_values = codec_for(mavlink).wire_values
+        codec = codec_for(mavlink)
+        self._wire_values = codec.wire_values
+        # what the link only checks and counts: every message of the dialect not read
+        self._skip_ids = codec.skip_ids(frozenset(reads) | self.values_ids) if reads is not None else frozenset()
         self.stats = LinkStats()
         self.peer_system: Optional[int] = None
         self.peer_component: Optional[int] = None
@@ -314,7 +316,7 @@ class MavlinkLink:
             self._remote = addr              # reply to whoever talks to us until the autopilot is found
         parser = self._rx
         codec = self._codec
-        msgs = codec.parse(data, parser, self.values_ids, self.reads) if codec is not None else None   # clean v2
+        msgs = codec.parse(data, parser, self.values_ids, self._skip_ids) if codec is not None else None  # clean v2
         if msgs is not None:
             self._addr = addr
             outcome = self._deliver(msgs, t_rx_ns)
@@ -390,10 +392,9 @@ class MavlinkLink:
         st = self.stats
         outcome = 1
         peer_sys, peer_comp = self.peer_system, self.peer_component
-        values_ids = self.values_ids
-        reads = self.reads
+        values_ids, skip_ids = self.values_ids, self._skip_ids
         for m in msgs:
-            if type(m) is tuple:                 # the lean codec's values of a values_ids message
+            if type(m) is tuple:                 # the lean codec's: values of a values_ids message, or None
                 if peer_sys is not None and (m[1] != peer_sys or m[2] != peer_comp):
                     st.rx_foreign += 1
                     if outcome < 2:
@@ -402,7 +403,7 @@ class MavlinkLink:
                 st.rx_messages += 1
                 if outcome == 1:
                     outcome = 0
-                if m[3] is None:                 # a message we do not read: checked and counted only
+                if m[3] is None:                 # a skip_ids message (not read): checked and counted only
                     continue
                 try:
                     self.on_values(m, t_rx_ns)
@@ -436,7 +437,7 @@ class MavlinkLink:
             st.rx_messages += 1
             if outcome == 1:
                 outcome = 0
-            if reads is not None and mid not in reads and mid not in values_ids:
+            if mid in skip_ids:                  # a message we do not read (pymavlink's path): counted only
                 continue
             try:
                 if mid in values_ids:             # read by pymavlink (signed, MAVLink 1): the same values
