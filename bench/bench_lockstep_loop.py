@@ -3,7 +3,7 @@
 The mock runs the paper scenario (x500, its lumped disturbance, seed 1, 1 kHz physics, PX4 personality); the
 offboard program flies the paper's 30 s spiral with SMC+DO, attitude setpoints at 250 Hz (one per state sample),
 over UDP on 127.0.0.1, with take-off before and descent after. From the flight log (wall_s, t_s, t_track_s per
-tick) it reports the wall time of the 30 s tracking phase (the issue-6 target: <= 1.5 s, >= 20x real time), of
+tick) it reports the wall time of the 30 s tracking phase (target: <= 1.5 s, >= 20x real time), of
 the whole flight, and the CPU seconds of each process. Prints a line per run and writes
 bench/results_lockstep_loop.json. Never gated in CI.
 

@@ -23,7 +23,7 @@ BENCHES = [
     ("physics", "bench_physics.py", [], []),
     ("batch", "bench_batch.py", [], []),
     ("mock", "bench_mock.py", [], []),
-    ("loop_latency", "bench_loop_latency.py", [], ["--duration-s", "60"]),     # the issue: 60 s at 250 Hz
+    ("loop_latency", "bench_loop_latency.py", [], ["--duration-s", "60"]),     # 60 s at 250 Hz
     ("flight_tick", "bench_flight_tick.py", [], []),
     ("lockstep_loop", "bench_lockstep_loop.py", [], ["--runs", "3"]),
     ("lockstep_loop_pinned", "bench_lockstep_loop.py", ["--pin"], ["--runs", "3"]),

@@ -200,7 +200,7 @@ def resolve_path(base_file: str | Path, ref: str) -> Path:
 
 
 def describe(cls: type, prefix: str = "") -> list[tuple[str, str, str, str]]:
-    """(key, default, range+unit, description) rows for the config reference in the README."""
+    """(key, default, range+unit, description) rows for the config reference (docs/config.md)."""
     rows = []
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):

@@ -1,6 +1,6 @@
 """The settings schemas: vehicle, controller, trajectory, disturbance, scenario.
 
-Each field states its unit, range and meaning (see `offboard.config.spec`); the README's config reference is
+Each field states its unit, range and meaning (see `offboard.config.spec`); the config reference (docs/config.md) is
 generated from these declarations (`offboard check-config --reference`). Frames: world NED, body FRD.
 Loading goes through `offboard.config.load_file`, which turns any mistake into one line naming file and key.
 """

@@ -133,7 +133,7 @@ def thrust_and_torque(params: np.ndarray, thrust_n: float, tx: float, ty: float,
 
 
 class Allocator:
-    """Limits and geometry of the nominal vehicle (quad-X, see README for the motor order)."""
+    """Limits and geometry of the nominal vehicle (quad-X, motor order in docs/layout.md)."""
 
     def __init__(self, mass_kg: float, max_thrust_per_rotor_n: float, rotor_x_m: float, rotor_y_m: float,
                  yaw_moment_per_thrust_m: float, tilt_max_rad: float, hover_thrust: float,

@@ -2,7 +2,7 @@
 
 The paper prints s = e' - Lambda e (eq. 10) but its eq. (12)/(16) and the Lyapunov argument need the stable form;
 we use s = e' + Lambda e, so that s = 0 gives e' = -Lambda e (exponential convergence), and subtract the switching
-term in the law (see README, 'Deviations from the paper').
+term in the law (see docs/control-law.md).
 """
 from __future__ import annotations
 

@@ -86,11 +86,11 @@ def test_check_config_accepts_the_shipped_files():
     assert p.returncode == 0, p.stderr
 
 
-def test_readme_config_reference_lists_every_key():
-    """The README's config reference is generated from the schemas; it must not fall behind them."""
+def test_docs_config_reference_lists_every_key():
+    """The config reference (docs/config.md) is generated from the schemas; it must not fall behind them."""
     from offboard.commands.check_config import REFERENCE
     from offboard.config import describe
-    readme = (ROOT / "README.md").read_text()
+    readme = (ROOT / "docs" / "config.md").read_text()
     missing = [f"{kind}: {key}" for kind, cls in REFERENCE.items() for key, *_ in describe(cls)
                if f"`{key}`" not in readme]
     assert not missing, f"regenerate with `offboard check-config --reference`: {missing[:10]}"

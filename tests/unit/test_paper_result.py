@@ -1,4 +1,4 @@
-"""The paper's spiral experiment in simulation: SMC+DO beats SMC by the margins issue 2 asks for."""
+"""The paper's spiral experiment in simulation: SMC+DO beats SMC by the required margins (RMSE ratio and estimate error)."""
 import pytest
 
 from mock_autopilot.sim import run_scenario

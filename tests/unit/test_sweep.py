@@ -89,7 +89,7 @@ def test_missing_scenario_one_line(capsys, tmp_path):
 
 
 def test_sweep_json_plots_and_paper_ordering(tmp_path, capsys):
-    """A short sweep: SMC+DO's p95 RMSE is below SMC's p50 (the issue's acceptance, on 16 runs of 6 s)."""
+    """A short sweep: SMC+DO's p95 RMSE is below SMC's p50 (16 runs of 6 s)."""
     out = tmp_path / "sweep.json"
     assert main(["sweep", SCENARIO, "--n", "16", "--duration-s", "6", "--seed", "5", "--jobs", "1",
                  "--json", str(out), "--plots", str(tmp_path / "plots")]) == 0
