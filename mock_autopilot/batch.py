@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Callable, Optional
+from types import SimpleNamespace
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 
@@ -87,10 +88,27 @@ class BatchParameters:
         return replace(scenario, vehicle=vehicle, file=replace(sf, seed=int(self.seed[i]), mismatch=mismatch))
 
 
-def build_batch_controller(vehicle: VehicleSettings, ctrl: ControllerSettings, law, output: str,
-                           params: BatchParameters) -> BatchSlidingModeController:
+def _gains_per_vehicle(ctrls: Sequence[ControllerSettings], n: int) -> tuple[SimpleNamespace, np.ndarray]:
+    """Gains (6, N) of N controller files (a tuning generation in one batch) and their observer gains (6, N).
+    Everything else (observer form and bound, allocation limits) must be the same in all of them."""
+    if len(ctrls) != n:
+        raise ValueError(f"controllers: {len(ctrls)} controller settings for {n} vehicles")
+    first = ctrls[0]
+    for c in ctrls[1:]:
+        if (c.allocation != first.allocation or c.observer.form != first.observer.form
+                or c.observer.d_max != first.observer.d_max):
+            raise ValueError("controllers: the vehicles of one batch may differ in their gains only (observer "
+                             "form, d_max and allocation must be equal)")
+    keys = ("lambda_per_s", "k_switch", "boundary_layer", "kappa", "k_linear_per_s")
+    gains = SimpleNamespace(**{k: np.array([getattr(c, k) for c in ctrls], dtype=float).T for k in keys})
+    return gains, np.array([c.observer.gain_per_s for c in ctrls], dtype=float).T
+
+
+def build_batch_controller(vehicle: VehicleSettings, ctrl: ControllerSettings | Sequence[ControllerSettings], law,
+                           output: str, params: BatchParameters) -> BatchSlidingModeController:
     """`offboard.build.build_controller` for N vehicles: nominal model = truth times the parameter scales.
-    law: 'smc' | 'smc_do' for all, or a sequence of N of them (a mixed batch)."""
+    law: 'smc' | 'smc_do' for all, or a sequence of N of them (a mixed batch); ctrl: one controller file for all,
+    or a sequence of N that differ in their gains (e.g. the candidates of a tuning generation)."""
     laws = [law] if isinstance(law, str) else list(law)
     bad = sorted({x for x in laws if x not in LAWS})
     if bad:
@@ -101,7 +119,13 @@ def build_batch_controller(vehicle: VehicleSettings, ctrl: ControllerSettings, l
                                                                                               law == "smc_do")
     mass = params.mass_kg * params.mass_scale
     inertia = np.asarray(params.inertia_kg_m2, dtype=float) * params.inertia_scale[:, None]
-    gains = SlidingModeGains(ctrl.lambda_per_s, ctrl.k_switch, ctrl.boundary_layer, ctrl.kappa, ctrl.k_linear_per_s)
+    if isinstance(ctrl, ControllerSettings):
+        gains = SlidingModeGains(ctrl.lambda_per_s, ctrl.k_switch, ctrl.boundary_layer, ctrl.kappa,
+                                 ctrl.k_linear_per_s)
+        observer_gain = np.asarray(ctrl.observer.gain_per_s, dtype=float)
+    else:
+        gains, observer_gain = _gains_per_vehicle(ctrl, params.n)
+        ctrl = ctrl[0]
     true_hover = params.mass_kg * GRAVITY_M_S2 / vehicle.max_total_thrust_n
     hover = true_hover * params.hover_thrust_scale
     max_rotor_n = mass * GRAVITY_M_S2 / (4.0 * hover)
@@ -115,7 +139,7 @@ def build_batch_controller(vehicle: VehicleSettings, ctrl: ControllerSettings, l
         if ob.form != "auxiliary":
             raise ValueError(f"observer.form: the batch simulator has the 'auxiliary' form only, not {ob.form!r}")
         channels = (0, 1, 2, 3, 4, 5) if output == "torque" else (0, 1, 2)
-        observer = BatchObserver(params.n, ob.gain_per_s, ob.d_max, channels)
+        observer = BatchObserver(params.n, observer_gain, ob.d_max, channels)
     return BatchSlidingModeController(mass, inertia, gains, allocator, observer, with_do, output,
                                       al.attitude_filter_rad_s)
 
@@ -217,7 +241,9 @@ class BatchDisturbances:
 @dataclass
 class BatchResult:
     """One row per controller tick. error_norm_m: |p - p_ref| (T, N); with record, position_ned_m (T, N, 3) and
-    d_hat (T, N, 6)."""
+    d_hat (T, N, 6). Per vehicle (N,): saturation_share, the share of ticks whose translational demand the
+    allocation could not deliver (collective thrust limit, tilt limit or rotor limits); command_chatter, the RMS
+    tick-to-tick change of the command sent (normalized thrust and normalized torques, 1 = full scale)."""
     controller: str
     output: str
     dt_s: float
@@ -226,10 +252,12 @@ class BatchResult:
     error_norm_m: np.ndarray
     position_ned_m: Optional[np.ndarray] = None
     d_hat: Optional[np.ndarray] = None
+    saturation_share: Optional[np.ndarray] = None
+    command_chatter: Optional[np.ndarray] = None
 
     def metrics(self, settle_s: float = 5.0) -> dict[str, np.ndarray]:
         """Per-vehicle arrays (N,): RMSE of the 3-D position error over the run and for t >= settle_s, and the
-        largest error (m), as `offboard.report.metrics`."""
+        largest error (m), as `offboard.report.metrics`; and saturation_share, command_chatter (see the class)."""
         e = self.error_norm_m
         late = self.t_s >= settle_s
         with np.errstate(invalid="ignore"):
@@ -237,13 +265,20 @@ class BatchResult:
                    "rmse_position_after_5s_m": (np.sqrt(np.mean(np.square(e[late]), axis=0)) if late.any()
                                                 else np.full(e.shape[1], np.nan)),
                    "max_position_error_m": np.max(e, axis=0)}
+        if self.saturation_share is not None:
+            out["saturation_share"] = self.saturation_share
+        if self.command_chatter is not None:
+            out["command_chatter"] = self.command_chatter
         return out
 
 
 def run_batch(scenario: Scenario, law, params: BatchParameters, output: str | None = None,
-              record: bool = False, progress: Callable[[int, int], None] | None = None) -> BatchResult:
+              record: bool = False, progress: Callable[[int, int], None] | None = None,
+              controllers: Sequence[ControllerSettings] | None = None) -> BatchResult:
     """Fly params.n vehicles of the scenario with controller `law` ('smc' | 'smc_do', or a sequence of N of them:
     both laws in one batch, which amortizes numpy's per-call cost over more vehicles).
+    controllers: N controller settings that differ in their gains only (vehicle i flies controllers[i]); default
+    the scenario's controller file for all.
 
     The scenario's vehicle mass/inertia, mismatch and seed are replaced by params (see `BatchParameters`).
     progress(done_ticks, total_ticks) is called about every 1% of the run."""
@@ -254,7 +289,8 @@ def run_batch(scenario: Scenario, law, params: BatchParameters, output: str | No
     traj = build_trajectory(sf.trajectory, scenario.path, sf.duration_s)
     check_feasible(traj, sf.trajectory, vehicle, scenario.controller, sf.duration_s, scenario.path)
     n = params.n
-    ctrl = build_batch_controller(vehicle, scenario.controller, law, output, params)
+    ctrl = build_batch_controller(vehicle, scenario.controller if controllers is None else controllers, law,
+                                  output, params)
     dist = BatchDisturbances(sf.disturbance, params.seed, sf.physics_dt_s)
     dyn = BatchDynamics(vehicle, params.mass_kg, params.inertia_kg_m2)
     mixer = BatchMixer(vehicle)
@@ -272,6 +308,9 @@ def run_batch(scenario: Scenario, law, params: BatchParameters, output: str | No
     pos_rec = np.empty((n_ticks, n, 3)) if record else None
     dh_rec = np.empty((n_ticks, n, 6)) if record else None
     every = max(1, n_ticks // 100)
+    sat_ticks = np.zeros(n)
+    chatter_sq = np.zeros(n)
+    cmd_prev = None
     for k in range(n_ticks):
         t = k * sf.dt_s
         ref = traj.sample(t)
@@ -291,10 +330,24 @@ def run_batch(scenario: Scenario, law, params: BatchParameters, output: str | No
         tn = out.thrust_normalized
         tn = np.where(tn > 0.0, np.minimum(tn, 1.0), 0.0)
         cmd = mixer.mix(tn * thrust_full, v)
+        # saturation: the thrust vector allocated (along the setpoint's body z) against the translational demand
+        qw, qx, qy, qz = out.attitude_sp
+        f = out.u[:3]
+        fx = f[0] + out.thrust_n * (2.0 * (qx * qz + qw * qy))
+        fy = f[1] + out.thrust_n * (2.0 * (qy * qz - qw * qx))
+        fz = f[2] + out.thrust_n * (1.0 - 2.0 * (qx * qx + qy * qy))
+        sat_ticks += ~(np.sqrt(fx * fx + fy * fy + fz * fz) <= 1e-6 * (np.sqrt(f[0] * f[0] + f[1] * f[1]
+                                                                              + f[2] * f[2]) + 1.0))
+        cmd_now = np.concatenate((tn[None, :], v / nominal_max_torque))
+        if cmd_prev is not None:
+            chatter_sq += np.square(cmd_now - cmd_prev).sum(axis=0)
+        cmd_prev = cmd_now
         for _ in range(n_sub):
             force, torque, wind = dist.update(dyn.t_s)
             dyn.step(pdt, cmd, force, torque, wind)
         if progress is not None and ((k + 1) % every == 0 or k + 1 == n_ticks):
             progress(k + 1, n_ticks)
     return BatchResult(controller=law if isinstance(law, str) else ",".join(dict.fromkeys(law)), output=output, dt_s=sf.dt_s, t_s=t_arr, reference_ned_m=refs,
-                       error_norm_m=err, position_ned_m=pos_rec, d_hat=dh_rec)
+                       error_norm_m=err, position_ned_m=pos_rec, d_hat=dh_rec,
+                       saturation_share=sat_ticks / n_ticks,
+                       command_chatter=np.sqrt(chatter_sq / max(n_ticks - 1, 1)))

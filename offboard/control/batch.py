@@ -76,6 +76,16 @@ def wrap_angle(x: np.ndarray) -> np.ndarray:
     return (x + np.pi) % _TWO_PI - np.pi
 
 
+def _per_vehicle(gain, n: int) -> np.ndarray:
+    """A per-channel gain (6,) shared by all vehicles as a column (6, 1), or one per vehicle (6, N) as is."""
+    g = np.asarray(gain, dtype=float)
+    if g.ndim == 1:
+        return g[:, None]
+    if g.shape != (6, n):
+        raise ValueError(f"per-vehicle gains: shape {g.shape}, expected (6,) or (6, {n})")
+    return g
+
+
 def matvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     """M v for (3, 3, N) and (3, N)."""
     return np.einsum("ijn,jn->in", m, v)
@@ -244,7 +254,7 @@ class BatchObserver:
     """`DisturbanceObserver` (auxiliary form) for N vehicles: d^ (6, N); channels outside `channels` stay 0."""
 
     def __init__(self, n: int, gain_per_s, d_max, channels: tuple[int, ...] = (0, 1, 2, 3, 4, 5)) -> None:
-        self.gain_per_s = np.asarray(gain_per_s, dtype=float)[:, None]
+        self.gain_per_s = _per_vehicle(gain_per_s, n)
         self.d_max = np.asarray(d_max, dtype=float)[:, None]
         self.mask = np.zeros((6, 1), dtype=bool)
         self.mask[list(channels)] = True
@@ -374,7 +384,7 @@ class BatchSlidingModeController:
         self.gravity_z = -self.mass_kg * GRAVITY_M_S2
         self.gains, self.allocator, self.observer = gains, allocator, observer
         self.switching_mode, self.output = switching_mode, output
-        col = {k: np.asarray(getattr(gains, k), dtype=float)[:, None]
+        col = {k: _per_vehicle(getattr(gains, k), self.n)
                for k in ("lambda_per_s", "k_switch", "boundary_layer", "kappa", "k_linear_per_s")}
         self._lam, self._ks, self._phi, self._kappa, self._kl = (col["lambda_per_s"], col["k_switch"],
                                                                  col["boundary_layer"], col["kappa"],
