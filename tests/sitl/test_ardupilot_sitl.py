@@ -1,0 +1,39 @@
+"""The paper spiral flown with the real `offboard fly` CLI on real ArduPilot Copter SITL
+(configs/missions/spiral_ardupilot.yaml, unchanged but for the law), a fresh boot per flight: SMC and SMC+DO,
+calm and in a 3 m/s north wind. Each flight must end with exit 0, the vehicle landed, disarmed and upright
+(ArduPilot's own ATTITUDE after disarm), GUID_OPTIONS restored, and tracking within a sane bound.
+
+Run: ARDUPILOT_SITL_BINARY=.../arducopter ARDUPILOT_SITL_DEFAULTS=.../copter.parm python -m pytest -q tests/sitl
+-m ardupilot_sitl (docs/sitl.md)."""
+from __future__ import annotations
+
+import pytest
+
+from sitl_harness import ROOT, ArduPilotSitl, ardupilot_binary, ardupilot_speed, fly, mission_variant, observe
+
+pytestmark = pytest.mark.ardupilot_sitl
+
+UPRIGHT_DEG = 10.0
+RMSE_BOUND_M = 0.15         # ArduPilot SITL measured 0.023-0.025 m (issue 12); a bound that catches a broken loop
+# a wind from the south (SIM_WIND_DIR is where it comes from) moves the air north; SIM_WIND_T=1: also near ground
+WIND_3N = {"SIM_WIND_SPD": 3, "SIM_WIND_DIR": 180, "SIM_WIND_T": 1}
+
+
+@pytest.mark.parametrize("wind", [{}, WIND_3N], ids=["calm", "wind3n"])
+@pytest.mark.parametrize("law", ["smc", "smc_do"])
+def test_spiral_lands_upright(tmp_path, law, wind):
+    binary, defaults = ardupilot_binary()
+    mission = mission_variant(ROOT / "configs" / "missions" / "spiral_ardupilot.yaml", tmp_path, law=law)
+    with ArduPilotSitl(binary, defaults, tmp_path / "ardupilot", speedup=ardupilot_speed(), params=wind) as ap:
+        f = fly(mission, ap.connect, tmp_path, timeout_s=240.0)
+        after = observe(f"tcp:127.0.0.1:{ap.tcp_port}", 1.5)
+    assert f.code == 0, f.describe()
+    assert "landed and disarmed" in f.output, f.describe()
+    assert after.armed is False, f"still armed after the flight\n{f.describe()}"
+    assert after.tilt_deg is not None and after.tilt_deg <= UPRIGHT_DEG, \
+        f"tilt after disarm {after.tilt_deg} deg\n{f.describe()}"
+    assert f.summary is not None
+    rmse = f.summary["rmse_position_after_5s_m"]
+    assert rmse < RMSE_BOUND_M, f"RMSE after 5 s {rmse:.3f} m\n{f.describe()}"
+    landing = f.summary.get("landing", {})
+    assert landing.get("upright") is True, landing
