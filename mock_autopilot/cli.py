@@ -91,8 +91,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="mock-autopilot", description="PX4-compatible mock autopilot (SITL) over UDP MAVLink")
     p.add_argument("--vehicle", help="vehicle file (default configs/vehicles/x500.yaml)")
     p.add_argument("--scenario", help="scenario file: its vehicle, disturbance and seed are used")
-    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
-    p.add_argument("--bind", type=_address, default=("127.0.0.1", 14580), metavar="HOST:PORT")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
+                   help="whose MAVLink to speak: PX4 (custom modes, OFFBOARD) or ArduPilot Copter (GUIDED) "
+                        "(default px4)")
+    p.add_argument("--bind", type=_address, default=("127.0.0.1", 14580), metavar="HOST:PORT",
+                   help="UDP address to listen on (default 127.0.0.1:14580, PX4 SITL's offboard port)")
     p.add_argument("--remote", type=_address, default=("127.0.0.1", 14540), metavar="HOST:PORT",
                    help="always send to this address too (PX4 SITL: 14540)")
     p.add_argument("--no-remote", action="store_true", help="only answer peers that sent something")

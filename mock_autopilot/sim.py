@@ -57,7 +57,9 @@ class SimResult:
         if self.controller == "smc_do":
             channels = (0, 1, 2, 3, 4, 5) if self.output == "torque" else (0, 1, 2)
         return Series(self.controller, self.output, self.t_s, self.position_ned_m, self.reference_ned_m,
-                      self.yaw_rad, self.yaw_ref_rad, self.d_true, self.d_hat, channels)
+                      self.yaw_rad, self.yaw_ref_rad, self.d_true, self.d_hat, channels, u=self.u,
+                      thrust=self.thrust_n, thrust_label="collective thrust [N]", attitude_rad=self.euler_rad,
+                      attitude_sp_rad=self.euler_ref_rad)
 
 
 def to_vehicle_state(st: RigidBodyState) -> VehicleState:

@@ -96,3 +96,33 @@ def check_feasible(traj: trajectories.Trajectory, ts: TrajectorySettings, vehicl
         raise ConfigError(f"{file}: trajectory.leg_speed_m_s: {ts.leg_speed_m_s:g} m/s is too fast for this "
                           f"vehicle: {why}")
     raise ConfigError(f"{file}: trajectory: the vehicle cannot fly this reference: {why}")
+
+
+GEOFENCE_MARGIN_M = 0.5    # room between the reference and a limit for the tracking error and the take-off legs
+
+
+def check_geofence(traj: trajectories.Trajectory, safety, duration_s: float, file: str | Path,
+                   margin_m: float = GEOFENCE_MARGIN_M) -> None:
+    """Refuse a mission whose geofence or altitude limits cannot hold its own reference.
+
+    The reference is relative to the take-off point; the take-off climbs straight up and then flies straight to
+    the trajectory's start, so it stays within what the trajectory itself reaches. Samples every 10 ms; the
+    reference must stay `margin_m` inside the horizontal radius and the largest height, and `margin_m` above the
+    least tracking height (`safety.*`, see docs/failsafes.md)."""
+    ts = np.arange(0.0, duration_s + 1e-9, 0.01)
+    p = np.array([traj.sample(float(t)).position_ned_m for t in ts])
+    horiz = float(np.hypot(p[:, 0], p[:, 1]).max())
+    heights = -p[:, 2]
+    top, low = float(heights.max()), float(heights.min())
+    if horiz + margin_m > safety.geofence_radius_m:
+        raise ConfigError(f"{file}: safety.geofence_radius_m: {safety.geofence_radius_m:g} m cannot hold the "
+                          f"trajectory, which reaches {horiz:.2f} m from the take-off point; allowed >= "
+                          f"{horiz + margin_m:.2f} m ({margin_m:g} m margin for tracking and take-off)")
+    if top + margin_m > safety.geofence_max_altitude_m:
+        raise ConfigError(f"{file}: safety.geofence_max_altitude_m: {safety.geofence_max_altitude_m:g} m cannot "
+                          f"hold the trajectory, which climbs to {top:.2f} m; allowed >= {top + margin_m:.2f} m "
+                          f"({margin_m:g} m margin)")
+    if low - margin_m < safety.min_altitude_m:
+        raise ConfigError(f"{file}: safety.min_altitude_m: {safety.min_altitude_m:g} m is too close to the "
+                          f"trajectory's lowest point ({low:.2f} m above the take-off point); allowed <= "
+                          f"{max(low - margin_m, 0.0):.2f} m ({margin_m:g} m margin), or raise trajectory.altitude_m")

@@ -10,6 +10,7 @@ silently fall back to a default).
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import types
 import typing
@@ -144,7 +145,9 @@ def _build(cls: type, data: Any, file: str, prefix: str) -> Any:
     for k in data:
         if k not in fields:
             allowed = ", ".join(sorted(fields))
-            _fail(file, f"{prefix}.{k}" if prefix else str(k), f"unknown key (allowed keys: {allowed})")
+            close = difflib.get_close_matches(str(k), list(fields), n=1, cutoff=0.6)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            _fail(file, f"{prefix}.{k}" if prefix else str(k), f"unknown key ({hint}allowed keys: {allowed})")
     kwargs = {}
     for name, f in fields.items():
         key = f"{prefix}.{name}" if prefix else name
@@ -186,6 +189,16 @@ def load_settings(cls: type, data: Any, file: str | Path, prefix: str = "") -> A
 def load_file(cls: type, path: str | Path) -> Any:
     """Load and validate one YAML file as settings `cls`."""
     return load_settings(cls, load_yaml(path), path)
+
+
+def referenced_file(base_file: str | Path, key: str, ref: str) -> Path:
+    """`resolve_path`, and a ConfigError naming the config file and key if the file named there is missing."""
+    p = resolve_path(base_file, ref)
+    if not p.is_file():
+        where = "" if Path(ref).is_absolute() else f" (looked beside it, in {Path(base_file).parent}/, and in the " \
+            f"working folder)"
+        raise ConfigError(f"{base_file}: {key}: file {ref!r} not found{where}")
+    return p
 
 
 def resolve_path(base_file: str | Path, ref: str) -> Path:

@@ -45,6 +45,7 @@ from .mavcodec import wire_index
 from .mavsign import message_ids
 from .report import Series
 from .settings import Mission
+from .statustext import StatusTextJoiner
 
 COMMAND_TRIES = 3                 # a COMMAND_LONG is sent up to this often within timeouts.command_s
 NAN = math.nan
@@ -151,6 +152,7 @@ class FlightRunner:
         self._params: dict[str, asyncio.Future] = {}
         self._hb_waiters: list[tuple[Callable, asyncio.Future]] = []
         self._statustext: list[tuple[float, str]] = []
+        self._statustext_chunks = StatusTextJoiner()     # long texts come in 50-character chunks
         self._first_hb: Optional[asyncio.Future] = None
         self._first_sample: Optional[asyncio.Future] = None
         self._phase_events: dict[str, asyncio.Future] = {}
@@ -164,6 +166,7 @@ class FlightRunner:
         self._dist_f = _NAN3           # the mock's true disturbance force (N, NED) and torque (N m, FRD)
         self._dist_t = _NAN3
         self.ticks = 0
+        self.on_sample: Optional[Callable] = None      # (runner, state, tick result) after each tick: the live line
         warm_up()                            # the compiled kernels of the tick, before the link is open
         quat_to_euler_tuple(1.0, 0.0, 0.0, 0.0)
         self.t0_wall = time.monotonic()
@@ -210,10 +213,11 @@ class FlightRunner:
                 fut.set_result(m.result)
         elif mid == mavlink.MAVLINK_MSG_ID_STATUSTEXT:
             text = m.text if isinstance(m.text, str) else m.text.decode(errors="replace")
-            text = text.rstrip("\x00")
-            self._statustext.append((time.monotonic(), text))
-            del self._statustext[:-20]
-            self.say(f"autopilot: {text}")
+            for text in self._statustext_chunks.feed(text.rstrip("\x00"), getattr(m, "id", 0) or 0,
+                                                     getattr(m, "chunk_seq", 0) or 0):
+                self._statustext.append((time.monotonic(), text))
+                del self._statustext[:-20]
+                self.say(f"autopilot: {text}")
         elif mid == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             if self.core is not None:
                 self.core.landed_state = m.landed_state
@@ -392,6 +396,8 @@ class FlightRunner:
         self.ticks += 1
         res.breach = core.limits(st, res)
         self._log_row(st, res)
+        if self.on_sample is not None:
+            self.on_sample(self, st, res)
         if res.phase_done is not None:
             fut = self._phase_events.get(res.phase_done)
             if fut is not None and not fut.done():

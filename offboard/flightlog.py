@@ -232,42 +232,58 @@ def warm_up() -> None:
 
 
 def read_log(path: str | Path) -> tuple[dict[str, np.ndarray], list[str], int]:
-    """(numeric columns, phase per row, rows cut) of a flight log. Rows cut short (a killed writer: the last line
-    without its line end, or with too few fields) are skipped and counted; `_meta` holds controller and output
-    and `_events` the (row index, text) of rows with an event."""
+    """(numeric columns, phase per row, rows cut) of a flight log. Rows cut short at the end (a killed writer: the
+    last line without its line end, or with too few fields) are skipped and counted; rows in the middle with the
+    wrong field count are skipped and their line numbers kept
+    in `_malformed`; `_meta` holds controller and output and `_events` the (row index, text) of rows with an
+    event. ValueError (one line naming the file) for a file that is not a flight log."""
     p = Path(path)
-    with open(p, newline="") as f:
-        text = f.read()
+    with open(p, "rb") as f:
+        raw = f.read()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{p}: not a flight log (binary data at byte {exc.start}, not CSV text)") from None
     lines = text.split("\n")
     partial = lines.pop()               # "" if the file ends with a line end, else a row cut while written
     if not lines or lines[0].split(",")[:len(HEAD)] != HEAD:
         raise ValueError(f"{p}: not a flight log (no header {','.join(HEAD[:3])},...)")
     header = lines[0].split(",")
-    good, cut = [], int(partial != "")
-    for line in lines[1:]:
+    numeric = [i for i, name in enumerate(header) if name not in TEXT_COLUMNS]
+    parsed: list[tuple[list[str], list[float]]] = []
+    bad: list[int] = []                 # line numbers (1 = header) of malformed rows
+    for n, line in enumerate(lines[1:], start=2):
         r = line.split(",")
         if len(r) != len(header):
-            cut += 1
+            bad.append(n)
             continue
-        good.append(r)
-    cols: dict[str, np.ndarray] = {}
-    for i, name in enumerate(header):
-        if name in TEXT_COLUMNS:
-            continue
-        vals = []
-        for r in good:
-            try:
-                vals.append(float(r[i]))
-            except ValueError:
-                vals.append(NAN)
-        cols[name] = np.asarray(vals, dtype=float)
+        parsed.append((r, [_number(r[i]) for i in numeric]))
+    # malformed rows at the very end are the cut of a killed writer; elsewhere they are damage
+    cut = int(partial != "")
+    last = len(lines)             # the line number of the last line with a line end
+    while bad and bad[-1] == last:
+        bad.pop()
+        cut += 1
+        last -= 1
+    good = [r for r, _ in parsed]
+    values = np.array([v for _, v in parsed], dtype=float).reshape(len(parsed), len(numeric))
+    cols: dict[str, np.ndarray] = {header[i]: values[:, j].copy() for j, i in enumerate(numeric)}
     phases = [r[header.index("phase")] for r in good]
     meta = {k: (good[0][header.index(k)] if good else "") for k in ("controller", "output")}
     cols["_meta"] = meta  # type: ignore[assignment]
+    cols["_malformed"] = bad  # type: ignore[assignment]
     if "event" in header:
         k = header.index("event")
         cols["_events"] = [(j, r[k]) for j, r in enumerate(good) if r[k]]  # type: ignore[assignment]
     return cols, phases, cut
+
+
+def _number(text: str) -> float:
+    """A numeric field; anything else (e.g. a value the writer did not know how to format) is NaN."""
+    try:
+        return float(text)
+    except ValueError:
+        return NAN
 
 
 def track_rows(cols: dict, phases: Iterable[str]) -> np.ndarray:

@@ -19,7 +19,11 @@ CHANNELS = ("x", "y", "z", "roll", "pitch", "yaw")
 
 @dataclass
 class Series:
-    """What the metrics need, one row per controller tick. Positions NED (m), angles rad, d in N / N m."""
+    """What the metrics and plots need, one row per controller tick. Positions NED (m), angles rad, d in N / N m.
+
+    Optional, for the control-effort figure: `u` the generalized input the law asked for (n, 6: force N NED,
+    torque N m), `thrust` the collective thrust sent (unit in `thrust_label`), `attitude_rad` the measured and
+    `attitude_sp_rad` the commanded roll, pitch, yaw (n, 3). `label` names the run in legends (default: the law)."""
     controller: str
     output: str
     t_s: np.ndarray
@@ -30,6 +34,16 @@ class Series:
     d_true: Optional[np.ndarray] = None     # (n, 6), NaN where unknown
     d_hat: Optional[np.ndarray] = None      # (n, 6)
     estimated_channels: tuple[int, ...] = (0, 1, 2, 3, 4, 5)
+    label: str = ""
+    u: Optional[np.ndarray] = None
+    thrust: Optional[np.ndarray] = None
+    thrust_label: str = "normalized thrust [0..1]"
+    attitude_rad: Optional[np.ndarray] = None
+    attitude_sp_rad: Optional[np.ndarray] = None
+
+    @property
+    def name(self) -> str:
+        return self.label or self.controller
 
 
 def _rms(x: np.ndarray) -> float:
@@ -84,8 +98,10 @@ def _fmt(v, digits: int = 4) -> str:
 
 
 def table(runs: list[dict]) -> str:
-    """Side-by-side text table of one or more metric dicts (columns = runs)."""
-    rows = [("controller", lambda m: m["controller"]), ("output", lambda m: m["output"])]
+    """Side-by-side text table of one or more metric dicts (columns = runs); rows with no value in any run are
+    left out."""
+    rows = [("run", lambda m: m.get("run")), ("controller", lambda m: m["controller"]),
+            ("output", lambda m: m["output"])]
     rows += [("RMSE 3-D position [m]", lambda m: m["rmse_position_m"]),
              ("RMSE 3-D position t>=5s [m]", lambda m: m["rmse_position_after_5s_m"])]
     rows += [(f"RMSE {a} [m]", lambda m, a=a: m["rmse_axis_m"][a]) for a in AXES]
@@ -97,90 +113,198 @@ def table(runs: list[dict]) -> str:
               lambda m, c=c: m["disturbance_estimate_rmse"][c]) for c in CHANNELS]
     rows += [(f"d-estimate error/RMS(d) {c}", lambda m, c=c: m["disturbance_estimate_relative"][c])
              for c in CHANNELS]
-    extra = sorted({k for m in runs for k in m.get("link", {})})
-    rows += [(f"link {k}", lambda m, k=k: m.get("link", {}).get(k)) for k in extra]
-    width = max(len(r[0]) for r in rows) + 2
+    cells = [(name, [_fmt(get(m)) for m in runs]) for name, get in rows]
+    # rows that apply to no run (a law without observer, channels the autopilot controls) are left out; the link
+    # counters are not table rows (the flight commands print them as one `link:` line)
+    cells = [(name, c) for name, c in cells if any(v != "-" for v in c)]
+    width = max(len(name) for name, _ in cells) + 2
+    col = [max([14] + [len(c[j]) + 2 for _, c in cells]) for j in range(len(runs))]
     lines = []
-    for name, get in rows:
-        cells = [_fmt(get(m)) for m in runs]
-        lines.append(name.ljust(width) + "".join(c.rjust(14) for c in cells))
-    lines.insert(2, "-" * (width + 14 * len(runs)))
+    for name, c in cells:
+        lines.append(name.ljust(width) + "".join(v.rjust(w) for v, w in zip(c, col)))
+    head = 3 if cells[0][0] == "run" else 2
+    lines.insert(head, "-" * (width + sum(col)))
     return "\n".join(lines)
 
 
-def write_outputs(runs: list[dict], series: list[Series], json_path: str | None, plots_dir: str | None) -> None:
+def write_outputs(runs: list[dict], series: list[Series], json_path: str | None, plots_dir: str | None,
+                  title: str = "", date: str = "") -> None:
     """The `--json` and `--plots` outputs shared by sim, demo and report: one run -> one JSON object, several ->
-    {"runs": [...]}; the figures of `plot`."""
+    {"runs": [...]}; the figures of `plot` (titled `title`, dated `date`). The paths were checked before the run
+    (offboard/commands/preflight.py)."""
     if json_path:
         import json
         doc = runs[0] if len(runs) == 1 else {"runs": runs}
-        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
         Path(json_path).write_text(json.dumps(doc, indent=2) + "\n")
     if plots_dir:
-        files = plot(series, plots_dir)
+        files = plot(series, plots_dir, title, date)
         print(f"plots: {', '.join(str(f) for f in files)}")
 
 
-def plot(series: list[Series], out_dir: str | Path) -> list[Path]:
-    """PNG figures like the paper's: 3-D trajectory, x/y/z/yaw vs time, true vs estimated d, tracking error."""
+_STYLES = ["b--", "g-.", "m:", "c-", "y--", "k-."]
+_NED = ("north", "east", "down")
+
+
+def _heading(series: list[Series], title: str, date: str) -> str:
+    """The figure title: what ran (title, e.g. the scenario), the laws, the output mode, the date."""
+    laws = ", ".join(dict.fromkeys(s.controller for s in series))
+    outputs = ", ".join(dict.fromkeys(s.output for s in series))
+    parts = [p for p in (title, f"law {laws}", f"output {outputs}", date) if p]
+    return " | ".join(parts)
+
+
+def _legend(fig, axes) -> None:
+    """One legend for the figure, above the plots (never over a curve), with every labelled line once."""
+    handles, labels = [], []
+    for ax in np.atleast_1d(axes).ravel():
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h), labels.append(lab)
+    if handles:
+        h_in = fig.get_figheight()            # below the two title lines, whatever the figure's height
+        fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 1.0 - 0.5 / h_in),
+                   ncol=min(len(labels), 4),
+                   fontsize=8, frameon=False)
+
+
+def _save(fig, path: Path, files: list[Path]) -> None:
+    fig.tight_layout(rect=(0, 0, 1, 1.0 - 0.9 / fig.get_figheight()))
+    fig.savefig(path, dpi=110)
+    files.append(path)
+    import matplotlib.pyplot as plt
+    plt.close(fig)
+
+
+def _fresh_rows(d: np.ndarray) -> np.ndarray:
+    """Rows where the true disturbance has a new value (the bundled mock publishes it at 10 Hz and a flight log
+    holds it in between; comparing held values with the per-tick estimate would draw the hold, not the
+    observer)."""
+    new = np.ones(len(d), dtype=bool)
+    new[1:] = d[1:] != d[:-1]
+    return np.isfinite(d) & new
+
+
+def plot(series: list[Series], out_dir: str | Path, title: str = "", date: str = "") -> list[Path]:
+    """PNG figures like the paper's Figs 3-5 and more: 3-D trajectory, north/east/altitude/yaw against the
+    reference, per-axis tracking error, control effort, disturbance and its estimate, estimate error. Each
+    figure is titled with `title` (e.g. the scenario), the laws, the output mode and `date`."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    files = []
-    styles = ["b--", "g-.", "m:", "c-"]
+    out.mkdir(exist_ok=True)
+    files: list[Path] = []
     ref = series[0]
+    head = _heading(series, title, date)
+    attitude = any(s.output != "torque" for s in series)
+    style = {id(s): st for s, st in zip(series, _STYLES * (1 + len(series) // len(_STYLES)))}
 
-    fig = plt.figure(figsize=(7, 6))
+    fig = plt.figure(figsize=(7.5, 6.5))
     ax = fig.add_subplot(projection="3d")
     ax.plot(ref.reference_ned_m[:, 1], ref.reference_ned_m[:, 0], -ref.reference_ned_m[:, 2], "r-", label="reference")
-    for s, st in zip(series, styles):
-        ax.plot(s.position_ned_m[:, 1], s.position_ned_m[:, 0], -s.position_ned_m[:, 2], st, label=s.controller)
-    ax.set_xlabel("east [m]"), ax.set_ylabel("north [m]"), ax.set_zlabel("altitude [m]")
-    ax.legend(), ax.set_title("3-D trajectory")
-    files.append(out / "trajectory_3d.png")
-    fig.savefig(files[-1], dpi=110), plt.close(fig)
+    for s, st in zip(series, _STYLES):
+        ax.plot(s.position_ned_m[:, 1], s.position_ned_m[:, 0], -s.position_ned_m[:, 2], st, label=s.name)
+    ax.set_xlabel("east [m]"), ax.set_ylabel("north [m]"), ax.set_zlabel("altitude (up) [m]")
+    ax.set_title("NED position, drawn as east, north, up (flight logs: relative to the take-off point)", fontsize=8)
+    fig.suptitle(f"3-D trajectory\n{head}", fontsize=10)
+    _legend(fig, ax)
+    _save(fig, out / "trajectory_3d.png", files)
 
-    fig, axs = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
-    labels = ["north x [m]", "east y [m]", "altitude [m]", "yaw [rad]"]
+    fig, axs = plt.subplots(4, 1, figsize=(8.5, 9.5), sharex=True)
+    labels = ["north x [m] (NED)", "east y [m] (NED)", "altitude -z [m] (up)", "yaw [rad] (NED heading)"]
     for i, axi in enumerate(axs):
         sign = -1.0 if i == 2 else 1.0
         r = ref.yaw_ref_rad if i == 3 else sign * ref.reference_ned_m[:, i]
         axi.plot(ref.t_s, r, "r-", label="reference")
-        for s, st in zip(series, styles):
+        for s, st in zip(series, _STYLES):
             v = s.yaw_rad if i == 3 else sign * s.position_ned_m[:, i]
-            axi.plot(s.t_s, v, st, label=s.controller)
-        axi.set_ylabel(labels[i]), axi.grid(True)
-    axs[0].legend(), axs[-1].set_xlabel("t [s]")
-    files.append(out / "tracking.png")
-    fig.savefig(files[-1], dpi=110), plt.close(fig)
+            axi.plot(s.t_s, v, st, label=s.name)
+        axi.set_ylabel(labels[i], fontsize=9), axi.grid(True)
+    if attitude:
+        axs[3].set_title("attitude output: the yaw is tracked by the autopilot's attitude loop, not by the SMC",
+                         fontsize=8)
+    axs[-1].set_xlabel("t [s] since tracking began")
+    fig.suptitle(f"Tracking\n{head}", fontsize=10)
+    _legend(fig, axs)
+    _save(fig, out / "tracking.png", files)
 
-    fig, axs = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    for s, st in zip(series, styles):
-        e = np.linalg.norm(s.position_ned_m - s.reference_ned_m, axis=1)
-        axs[0].plot(s.t_s, e, st, label=s.controller)
-        axs[1].plot(s.t_s, [wrap_pi(a) for a in s.yaw_rad - s.yaw_ref_rad], st, label=s.controller)
-    axs[0].set_ylabel("|position error| [m]"), axs[1].set_ylabel("yaw error [rad]"), axs[1].set_xlabel("t [s]")
+    fig, axs = plt.subplots(5, 1, figsize=(8.5, 10), sharex=True)
+    for s, st in zip(series, _STYLES):
+        e = s.position_ned_m - s.reference_ned_m
+        for i in range(3):
+            axs[i].plot(s.t_s, e[:, i], st, label=s.name)
+        axs[3].plot(s.t_s, np.linalg.norm(e, axis=1), st, label=s.name)
+        axs[4].plot(s.t_s, [wrap_pi(a) for a in s.yaw_rad - s.yaw_ref_rad], st, label=s.name)
+    for i in range(3):
+        axs[i].set_ylabel(f"{_NED[i]} error [m]", fontsize=9)
+    axs[3].set_ylabel("|position error| [m]", fontsize=9), axs[4].set_ylabel("yaw error [rad]", fontsize=9)
+    axs[0].set_title("error = measured - reference, NED", fontsize=8)
     for a in axs:
-        a.grid(True)
-    axs[0].legend()
-    files.append(out / "tracking_error.png")
-    fig.savefig(files[-1], dpi=110), plt.close(fig)
+        a.grid(True), a.axhline(0.0, color="0.6", lw=0.6)
+    axs[-1].set_xlabel("t [s] since tracking began")
+    fig.suptitle(f"Tracking error\n{head}", fontsize=10)
+    _legend(fig, axs)
+    _save(fig, out / "tracking_error.png", files)
 
-    est = [s for s in series if s.d_hat is not None and np.any(s.d_hat)]
-    if est and est[0].d_true is not None:
-        s0 = est[0]
-        chans = [i for i in (0, 1, 2, 5) if i in s0.estimated_channels] or [0, 1, 2]
-        fig, axs = plt.subplots(len(chans), 1, figsize=(8, 2.2 * len(chans)), sharex=True)
-        axs = np.atleast_1d(axs)
-        for axi, i in zip(axs, chans):
-            axi.plot(s0.t_s, s0.d_true[:, i], "r-", label="true (lumped)")
-            for s, st in zip(est, styles[1:]):
-                axi.plot(s.t_s, s.d_hat[:, i], st, label=f"estimate ({s.controller})")
-            axi.set_ylabel(f"d {CHANNELS[i]} [{'N' if i < 3 else 'N m'}]"), axi.grid(True)
-        axs[0].legend(), axs[-1].set_xlabel("t [s]")
-        files.append(out / "disturbance.png")
-        fig.savefig(files[-1], dpi=110), plt.close(fig)
+    effort = [s for s in series if s.u is not None]
+    if effort:
+        torque = any(s.output == "torque" for s in effort)
+        rows = [(f"u {_NED[i]} [N]", lambda s, i=i: s.u[:, i]) for i in range(3)]
+        rows.append((effort[0].thrust_label, lambda s: s.thrust))
+        if torque:
+            rows += [(f"u {c} [N m]", lambda s, i=i: s.u[:, 3 + i] if s.output == "torque" else None)
+                     for i, c in enumerate(("roll", "pitch", "yaw"))]
+        else:
+            rows += [(f"{c} setpoint [rad]", lambda s, i=i: None if s.attitude_sp_rad is None else
+                      s.attitude_sp_rad[:, i]) for i, c in enumerate(("roll", "pitch"))]
+        fig, axs = plt.subplots(len(rows), 1, figsize=(8.5, 1.55 * len(rows) + 1.6), sharex=True)
+        for axi, (lab, get) in zip(axs, rows):
+            for s in effort:
+                st = style[id(s)]
+                v = get(s)
+                if v is not None:
+                    axi.plot(s.t_s, v, st, lw=1.2, label=s.name)
+            axi.set_ylabel(lab, fontsize=8), axi.grid(True)
+        axs[0].set_title("u: the law's generalized input, force on the vehicle in NED (down: gravity included); "
+                         "then the thrust sent", fontsize=8)
+        axs[4].set_title("torques of the unified law (torque output)" if torque else
+                         "attitude sent to the autopilot (Euler ZYX of the FRD -> NED setpoint); its inner loop "
+                         "makes the torques", fontsize=8)
+        axs[-1].set_xlabel("t [s] since tracking began")
+        fig.suptitle(f"Control effort\n{head}", fontsize=10)
+        _legend(fig, axs)
+        _save(fig, out / "control_effort.png", files)
+
+    est = [s for s in series if s.d_hat is not None and s.estimated_channels and s.d_true is not None
+           and np.isfinite(s.d_true).any()]
+    if est:
+        chans = sorted({i for s in est for i in s.estimated_channels})
+        fig, axs = plt.subplots(len(chans), 2, figsize=(11, 2.1 * len(chans) + 1.2), sharex=True, squeeze=False)
+        first = True
+        for row, i in zip(axs, chans):
+            unit = "N" if i < 3 else "N m"
+            frame = f"{_NED[i]}, NED" if i < 3 else "Euler-generalized"
+            for s in est:
+                st = style[id(s)]
+                if i not in s.estimated_channels:
+                    continue
+                lab = f" ({s.name})"
+                row[0].plot(s.t_s, s.d_true[:, i], "r-", lw=1.2, label=f"true d (lumped){lab if len(est) > 1 else ''}")
+                row[0].plot(s.t_s, s.d_hat[:, i], st, label=f"estimate d^{lab}")
+                fresh = _fresh_rows(s.d_true[:, i])
+                row[1].plot(s.t_s[fresh], s.d_hat[fresh, i] - s.d_true[fresh, i], st, label=f"estimate d^{lab}")
+            row[0].set_ylabel(f"d {CHANNELS[i]} [{unit}]\n({frame})", fontsize=8)
+            row[1].set_ylabel(f"d^ - d {CHANNELS[i]} [{unit}]", fontsize=8)
+            for a in row:
+                a.grid(True)
+            row[1].axhline(0.0, color="0.6", lw=0.6)
+            if first:
+                row[0].set_title("disturbance and its estimate", fontsize=9)
+                row[1].set_title("estimate error d^ - d, at each new value of the true d", fontsize=9)
+                first = False
+        axs[-1][0].set_xlabel("t [s] since tracking began"), axs[-1][1].set_xlabel("t [s] since tracking began")
+        fig.suptitle(f"Disturbance estimate\n{head}", fontsize=10)
+        _legend(fig, axs)
+        _save(fig, out / "disturbance.png", files)
     return files

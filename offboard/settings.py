@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Optional
 
-from .config import ConfigError, load_file, load_settings, load_yaml, resolve_path, section, spec
+from .config import ConfigError, load_file, load_settings, load_yaml, referenced_file, section, spec
 from .frames import GRAVITY_M_S2
 
 Vec3 = tuple[float, ...]
@@ -280,8 +280,8 @@ def load_controller(path: str | Path) -> ControllerSettings:
 def load_scenario(path: str | Path) -> Scenario:
     """Load a scenario and the files it names; any error names the file and key at fault."""
     sc = load_file(ScenarioFile, path)
-    vehicle = load_vehicle(resolve_path(path, sc.vehicle))
-    controller = load_controller(resolve_path(path, sc.controller))
+    vehicle = load_vehicle(referenced_file(path, "vehicle", sc.vehicle))
+    controller = load_controller(referenced_file(path, "controller", sc.controller))
     return Scenario(path=Path(path), file=sc, vehicle=vehicle, controller=controller)
 
 
@@ -460,8 +460,8 @@ class Mission:
 def load_mission(path: str | Path) -> Mission:
     """Load a mission and the files it names; any error names the file and key at fault."""
     ms = load_file(MissionSettings, path)
-    vehicle = load_vehicle(resolve_path(path, ms.vehicle))
-    controller = load_controller(resolve_path(path, ms.controller))
+    vehicle = load_vehicle(referenced_file(path, "vehicle", ms.vehicle))
+    controller = load_controller(referenced_file(path, "controller", ms.controller))
     return Mission(path=Path(path), file=ms, vehicle=vehicle, controller=controller)
 
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..config import describe, load_file, load_yaml
+from ..config import ConfigError, describe, load_file, load_yaml
 from ..settings import ControllerSettings, MissionSettings, ScenarioFile, TrajectorySettings, VehicleSettings, \
     load_controller, load_mission, load_scenario, load_vehicle
 
@@ -17,7 +17,8 @@ REFERENCE = {"vehicle": VehicleSettings, "controller": ControllerSettings, "scen
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("check-config", help="validate config files (kind guessed from the folder or keys)")
-    p.add_argument("files", nargs="*")
+    p.add_argument("files", nargs="*", metavar="FILE", help="config files to validate (vehicle, controller, "
+                   "trajectory, scenario or mission YAML), e.g. configs/missions/spiral.yaml")
     p.add_argument("--kind", choices=sorted(KINDS), help="file kind (default: from the folder name)")
     p.add_argument("--reference", action="store_true", help="print every key with unit, range and meaning")
     p.set_defaults(func=run)
@@ -43,6 +44,9 @@ def run(args: argparse.Namespace) -> int:
             for key, default, rng, desc in describe(cls):
                 print(f"| `{key}` | {default} | {rng} | {desc} |")
         return 0
+    if not args.files:
+        raise ConfigError("check-config: no files given; name the files to validate, e.g. offboard check-config "
+                          "configs/*/*.yaml, or print the reference with --reference")
     for f in args.files:
         KINDS[args.kind or guess_kind(f)](f)
         print(f"{f}: ok")

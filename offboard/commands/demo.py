@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -20,6 +21,8 @@ from ..build import build_controller, build_trajectory, check_feasible
 from ..flight import FlightRunner
 from ..report import metrics, table, write_outputs
 from ..settings import Mission, MissionSettings, SafetySettings, load_scenario
+from .preflight import output_dir, output_file
+from .report import series_from_log
 
 DEFAULT_SCENARIO = bundled_config("scenarios/paper_spiral.yaml")
 
@@ -30,7 +33,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--controller", default="smc,smc_do", help="comma-separated laws (default smc,smc_do)")
     p.add_argument("--json", metavar="PATH", help="write the metrics as JSON ({'runs': [...]})")
     p.add_argument("--plots", metavar="DIR", help="write PNG figures into DIR")
-    p.add_argument("--logs", metavar="DIR", help="keep the flight logs in DIR (default: a temporary folder)")
+    p.add_argument("--logs", metavar="DIR", help="keep the flight logs in DIR (default: a temporary folder, "
+                   "removed at the end)")
     p.set_defaults(func=run)
 
 
@@ -92,11 +96,23 @@ def _free_udp_port() -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .fly import link_line
     from .sim import parse_controllers
 
     laws = parse_controllers(args.controller)
     scenario = load_scenario(args.scenario)
-    log_dir = Path(args.logs) if args.logs else Path(tempfile.mkdtemp(prefix="offboard-demo-"))
+    output_file("--json", args.json)
+    output_dir("--plots", args.plots)
+    keep = output_dir("--logs", args.logs)
+    log_dir = keep if keep is not None else Path(tempfile.mkdtemp(prefix="offboard-demo-"))
+    try:
+        return _fly_all(args, scenario, laws, log_dir, keep is not None, link_line)
+    finally:
+        if keep is None:
+            shutil.rmtree(log_dir, ignore_errors=True)
+
+
+def _fly_all(args, scenario, laws, log_dir: Path, keep: bool, link_line) -> int:
     print(f"demo: {args.scenario} on the bundled mock (lockstep, PX4 personality) over UDP; "
           f"{scenario.file.duration_s:g} s spiral, attitude setpoints at {1 / scenario.file.dt_s:g} Hz")
     results, runs = [], []
@@ -111,10 +127,15 @@ def run(args: argparse.Namespace) -> int:
         m["link"] = dict(res.link)
         runs.append(m)
         results.append(res)
-        print(f"  {law}: flown, landed and disarmed in {dt:.1f} s wall; log {res.log_path}")
+        where = f"; log {res.log_path}" if keep else ""
+        print(f"  {law}: flown, landed and disarmed in {dt:.1f} s wall{where}")
+        print(f"  {law} {link_line(res.link)}")
     print(table(runs))
     if len(runs) == 2 and runs[0]["controller"] == "smc":
         ratio = runs[1]["rmse_position_after_5s_m"] / runs[0]["rmse_position_after_5s_m"]
         print(f"SMC+DO / SMC 3-D position RMSE after 5 s: {ratio:.2f}")
-    write_outputs(runs, [r.series for r in results], args.json, args.plots)
+    # the figures from the flight logs: they hold the control effort (the input asked, thrust, attitude sent)
+    plotted = [series_from_log(r.log_path)[0] for r in results] if args.plots else []
+    write_outputs(runs, plotted, args.json, args.plots, title=f"{Path(args.scenario).stem} on the bundled mock "
+                  f"(lockstep, real UDP)", date=time.strftime("%Y-%m-%d %H:%M"))
     return 0

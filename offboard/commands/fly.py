@@ -7,18 +7,25 @@ safety limit); 130 / 143 interrupted (SIGINT / SIGTERM; the vehicle was told to 
 from __future__ import annotations
 
 import argparse
+import errno
 import json
+import math
+import socket
 import sys
+import time
 from pathlib import Path
 from typing import Callable, Optional
 
 from .. import aio
-from ..build import build_controller, build_trajectory, check_feasible
+from ..build import build_controller, build_trajectory, check_feasible, check_geofence
 from ..config import ConfigError, resolve_path
 from ..flight import FlightResult, FlightRunner
-from ..link.transport import LinkError, parse_url
+from ..flight_core import FLYING
+from ..link.transport import Endpoint, LinkError, parse_url
+from ..progress import Progress, snapshot
 from ..report import metrics, table
 from ..settings import Mission, load_mission
+from .preflight import output_file
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -31,7 +38,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (64 hex characters, chmod 600); "
                    "overrides the mission's signing_key. Sign everything we send, refuse unsigned / badly signed / "
                    "replayed messages except the mission's signing_allow_unsigned")
-    p.add_argument("--dry-run", action="store_true", help="check the mission and print the plan; do not connect")
+    p.add_argument("--dry-run", action="store_true", help="check the mission, the URL and the output paths and "
+                   "print the plan; do not connect")
+    live = p.add_mutually_exclusive_group()
+    live.add_argument("--quiet", action="store_true", help="no live line during the flight (messages and the "
+                      "summary only)")
+    live.add_argument("--json-lines", action="store_true", help="machine-readable output: every line on stdout is "
+                      "one JSON object (type progress, event, summary or result); nothing else on stdout")
     p.set_defaults(func=run)
 
 
@@ -40,6 +53,10 @@ def prepare(mission: Mission):
     ms = mission.file
     traj = build_trajectory(ms.trajectory, mission.path, ms.duration_s)
     check_feasible(traj, ms.trajectory, mission.vehicle, mission.controller, ms.duration_s, mission.path)
+    check_geofence(traj, ms.safety, ms.duration_s, mission.path)
+    if ms.output == "torque" and ms.autopilot != "auto":
+        raise ConfigError(f"{mission.path}: output: 'torque' (SET_ACTUATOR_CONTROL_TARGET) is taken by the bundled "
+                          f"mock only, not by {ms.autopilot}; allowed here: attitude, rates")
     law_output = "torque" if ms.output == "torque" else "attitude"
     hover = ms.hover_thrust if ms.hover_thrust is not None else mission.vehicle.hover_thrust
     ctrl = build_controller(mission.vehicle, mission.controller, ms.law, law_output, hover_thrust=hover)
@@ -59,19 +76,66 @@ def load_signing(mission: Mission, key_path: Optional[str] = None):
 
 def fly(mission: Mission, connect: Optional[str] = None, log_path: Optional[str] = None,
         say: Callable[[str], None] = print, install_signals: bool = True,
-        latency_ns: Optional[list] = None, signing=None) -> FlightResult:
+        latency_ns: Optional[list] = None, signing=None, on_sample: Optional[Callable] = None) -> FlightResult:
     """Fly a loaded mission in a new event loop (blocking)."""
-    return aio.run(fly_async(mission, connect, log_path, say, install_signals, latency_ns, signing))
+    return aio.run(fly_async(mission, connect, log_path, say, install_signals, latency_ns, signing, on_sample))
 
 
 async def fly_async(mission: Mission, connect: Optional[str] = None, log_path: Optional[str] = None,
                     say: Callable[[str], None] = print, install_signals: bool = True,
-                    latency_ns: Optional[list] = None, signing=None) -> FlightResult:
-    """Fly a loaded mission; `signing` an offboard.mavsign.Signing (None: unsigned)."""
+                    latency_ns: Optional[list] = None, signing=None,
+                    on_sample: Optional[Callable] = None) -> FlightResult:
+    """Fly a loaded mission; `signing` an offboard.mavsign.Signing (None: unsigned); `on_sample(runner, state,
+    tick result)` after each tick (e.g. `live_line`)."""
     ctrl, traj, hover = prepare(mission)
     runner = FlightRunner(mission, ctrl, traj, connect or mission.file.connect, log_path or mission.file.log_path,
                           hover, say=say, install_signals=install_signals, latency_ns=latency_ns, signing=signing)
+    runner.on_sample = on_sample
     return await runner.run()
+
+
+def live_line(emit: Callable[[str], None], json_lines: bool = False, period_s: float = 1.0) -> Callable:
+    """The runner's on_sample hook: about once every `period_s` of wall time while flying, one progress line."""
+    progress = Progress(period_s, json_lines)
+    clock = time.monotonic
+
+    def on_sample(runner, st, res) -> None:
+        now = clock()
+        core = runner.core
+        if not progress.due(now) or core is None or core.phase not in FLYING:
+            return
+        ls = runner.link.stats
+        ref = res.reference.position_ned_m if res.reference is not None else None
+        d_hat = res.out.d_hat_tuple if res.out is not None and runner.ms.law == "smc_do" else None
+        thrust = res.setpoint[4] if len(res.setpoint) > 4 else math.nan
+        emit(progress.line(now, snapshot(st.t_s, core.phase, core.t_track, st.position_ned_m, ref,
+                                         core.plan.home_tuple, d_hat, thrust, runner.ticks,
+                                         ls.rx_bad + ls.rx_foreign + ls.rx_rejected, runner.bad_samples,
+                                         runner.latency.estimate_s)))
+    return on_sample
+
+
+def check_endpoint(ep: Endpoint, option: str = "--connect") -> None:
+    """What can be known about the link before connecting: a udpin port that is free, a udpout host name that
+    resolves, a serial device that exists. ConfigError (one line, with the OS reason and a hint) otherwise."""
+    if ep.kind == "udpin":
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind((ep.host, ep.port))
+            except OSError as exc:
+                reason = exc.strerror or str(exc)
+                hint = ("another program listens there (offboard, MAVSDK, QGroundControl, mavproxy): stop it, or "
+                        f"pick a free port, e.g. {option} udpin://{ep.host}:{ep.port + 1}") \
+                    if exc.errno == errno.EADDRINUSE else "use 0.0.0.0 or an address of this machine"
+                raise ConfigError(f"{option}: cannot listen on UDP {ep.host}:{ep.port}: {reason}; {hint}") from None
+    elif ep.kind == "udpout":
+        try:
+            socket.getaddrinfo(ep.host, ep.port, socket.AF_INET, socket.SOCK_DGRAM)
+        except socket.gaierror as exc:
+            raise ConfigError(f"{option}: host name {ep.host!r} does not resolve ({exc.strerror}); check the "
+                              f"name, or give an IP address") from None
+    elif ep.kind == "serial" and not Path(ep.device).exists():
+        raise ConfigError(f"{option}: serial device {ep.device} does not exist (is the cable plugged in?)")
 
 
 def summary(result: FlightResult) -> Optional[dict]:
@@ -99,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     connect = args.connect or mission.file.connect
     try:
-        parse_url(connect)
+        endpoint = parse_url(connect)
     except LinkError as exc:
         raise ConfigError(f"--connect: {exc}") from None
     ctrl, traj, hover = prepare(mission)
@@ -109,24 +173,48 @@ def run(args: argparse.Namespace) -> int:
         signing = load_signing(mission, args.signing_key)
     except SigningKeyError as exc:
         raise ConfigError(f"--signing-key: {exc}" if args.signing_key else str(exc)) from None
+    json_lines = args.json_lines
+    out = sys.stdout
+
+    def emit(doc: dict) -> None:
+        print(json.dumps(doc), file=out, flush=True)
+
+    # human messages: stdout, or (with --json-lines) one event object each
+    say = (lambda s: emit({"type": "event", "text": s})) if json_lines else (lambda s: print(s, flush=True))
+    log_path = args.log or ms.log_path
+    output_file("--log" if args.log else f"{args.mission}: log_path", log_path, say, create=not args.dry_run)
+    output_file("--json", args.json, say, create=not args.dry_run)
+    check_endpoint(endpoint)
     if args.dry_run:
         start = traj.sample(0.0).position_ned_m
-        print(f"mission {args.mission}: {ms.law} {ms.output} output at {ms.loop_rate_hz:g} Hz, "
-              f"{ms.trajectory.type} for {ms.duration_s:g} s starting at NED {start.round(2).tolist()} m from the "
-              f"take-off point; vehicle {mission.vehicle.name}, hover thrust {hover:.3f}; connect {connect}; "
-              f"log {args.log or ms.log_path}; signing {'on' if signing is not None else 'off'}")
-        print("dry run: mission is valid; not connecting")
+        say(f"mission {args.mission}: {ms.law} {ms.output} output at {ms.loop_rate_hz:g} Hz, "
+            f"{ms.trajectory.type} for {ms.duration_s:g} s starting at NED {start.round(2).tolist()} m from the "
+            f"take-off point; vehicle {mission.vehicle.name}, hover thrust {hover:.3f}; connect {connect}; "
+            f"log {log_path}; signing {'on' if signing is not None else 'off'}")
+        say("dry run: mission, geofence, URL and output paths are valid; not connecting")
         return 0
-    result = fly(mission, connect, args.log, say=lambda s: print(s, flush=True), signing=signing)
+    hook = None
+    if not args.quiet:
+        hook = live_line((lambda line: print(line, file=out, flush=True)), json_lines)
+    result = fly(mission, connect, args.log, say=say, signing=signing, on_sample=hook)
     m = summary(result)
     if m is not None:
-        print(table([m]))
+        if json_lines:
+            emit({"type": "summary", **m})
+        else:
+            print(table([m]))
         if args.json:
-            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
             Path(args.json).write_text(json.dumps(m, indent=2) + "\n")
-    print(link_line(result.link))
-    if result.rows:
-        print(f"log: {result.log_path} ({result.rows} rows)")
+    received = result.link.get("rx_messages", 0) or result.link.get("rx_datagrams", 0)
+    if not json_lines:
+        if received or result.code == 0:
+            print(link_line(result.link))
+        if result.rows:
+            print(f"log: {result.log_path} ({result.rows} rows)")
+    if json_lines:
+        emit({"type": "result", "code": result.code, "message": result.message, "log": result.log_path,
+              "rows": result.rows})
+        return result.code
     stream = sys.stdout if result.code == 0 else sys.stderr
     print(f"offboard: {result.message}", file=stream)
     return result.code

@@ -6,25 +6,31 @@ as `offboard sim`. A log cut short (killed process) is read up to its last compl
 from __future__ import annotations
 
 import argparse
+import os
+import time
 from pathlib import Path
 
 import numpy as np
 
 from ..config import ConfigError
 from ..flightlog import CH, read_log, track_rows
+from ..frames import quat_to_euler_tuple
 from ..report import Series, metrics, table, write_outputs
+from .preflight import output_dir, output_file
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("report", help="metrics and plots of flight logs (offboard fly / demo)")
-    p.add_argument("logs", nargs="+", help="flight log CSV files")
+    p.add_argument("logs", nargs="+", help="flight log CSV files (offboard fly --log, offboard demo --logs); "
+                   "several logs are compared, labelled by file name")
     p.add_argument("--plots", metavar="DIR", help="write PNG figures into DIR")
     p.add_argument("--json", metavar="PATH", help="write the metrics as JSON")
     p.set_defaults(func=run)
 
 
-def series_from_log(path: str | Path) -> tuple[Series, int]:
-    """The tracking part of a flight log as a Series, and the number of cut rows."""
+def series_from_log(path: str | Path, label: str = "") -> tuple[Series, int, list[int]]:
+    """The tracking part of a flight log as a Series (legend label `label`), the number of rows cut at the end
+    and the line numbers of malformed rows in the middle."""
     try:
         cols, phases, cut = read_log(path)
     except OSError as exc:
@@ -43,20 +49,37 @@ def series_from_log(path: str | Path) -> tuple[Series, int]:
     ch: tuple[int, ...] = ()
     if law == "smc_do":
         ch = (0, 1, 2, 3, 4, 5) if output == "torque" else (0, 1, 2)
+    sp_q = stack(["sp_qw", "sp_qx", "sp_qy", "sp_qz"])
+    sp_euler = np.array([quat_to_euler_tuple(*q) if np.isfinite(q).all() else (np.nan,) * 3 for q in sp_q.tolist()])
     s = Series(law, output, cols["t_track_s"][mask], stack(["x_m", "y_m", "z_m"]),
                stack(["ref_x_m", "ref_y_m", "ref_z_m"]), cols["yaw_rad"][mask], cols["ref_yaw_rad"][mask],
-               stack([f"d_true_{c}" for c in CH]), stack([f"d_hat_{c}" for c in CH]), ch)
-    return s, cut
+               stack([f"d_true_{c}" for c in CH]), stack([f"d_hat_{c}" for c in CH]), ch, label=label,
+               u=stack([f"u_{c}" for c in CH]), thrust=cols["sp_thrust"][mask],
+               attitude_rad=stack(["roll_rad", "pitch_rad", "yaw_rad"]),
+               attitude_sp_rad=sp_euler.reshape(-1, 3))
+    return s, cut, cols["_malformed"]
 
 
 def run(args: argparse.Namespace) -> int:
+    output_file("--json", args.json)
+    output_dir("--plots", args.plots)
     series, runs = [], []
-    for log in args.logs:
-        s, cut = series_from_log(log)
+    names = [Path(log).name for log in args.logs]
+    if len(set(names)) != len(names):
+        names = [str(log) for log in args.logs]
+    for log, name in zip(args.logs, names):
+        s, cut, malformed = series_from_log(log)
+        s.label = f"{name}, {s.controller}"
+        if malformed:
+            shown = ", ".join(str(n) for n in malformed[:5]) + (", ..." if len(malformed) > 5 else "")
+            print(f"{log}: {len(malformed)} malformed row(s) skipped (line {shown}: wrong number of fields)")
         if cut:
-            print(f"{log}: {cut} incomplete row(s) at the end were skipped")
+            print(f"{log}: {cut} incomplete row(s) at the end were skipped (the writer was stopped mid-row)")
         series.append(s)
         runs.append(metrics(s))
+        runs[-1]["run"] = name
     print(table(runs))
-    write_outputs(runs, series, args.json, args.plots)
+    dates = sorted({time.strftime("%Y-%m-%d", time.localtime(os.path.getmtime(log))) for log in args.logs})
+    title = "flight log " + ", ".join(names) if len(names) <= 3 else f"{len(names)} flight logs"
+    write_outputs(runs, series, args.json, args.plots, title=title, date=" / ".join(dates))
     return 0

@@ -2,11 +2,14 @@
 from __future__ import annotations
 
 import argparse
+import time
+from pathlib import Path
 
 from ..build import LAWS
 from ..config import ConfigError
 from ..report import metrics, table, write_outputs
 from ..settings import load_scenario
+from .preflight import output_dir, output_file
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -23,10 +26,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def parse_controllers(text: str) -> list[str]:
-    laws = [c.strip() for c in text.split(",") if c.strip()]
+    """'smc,smc_do' -> ['smc', 'smc_do']; an empty item, an unknown law or a repeated one is a ConfigError."""
+    laws = [c.strip() for c in text.split(",")]
+    if not text.strip() or "" in laws:
+        raise ConfigError(f"--controller: {text!r} has an empty item; give laws separated by single commas, "
+                          f"e.g. smc,smc_do (allowed: {', '.join(LAWS)})")
     bad = [c for c in laws if c not in LAWS]
-    if bad or not laws:
-        raise ConfigError(f"--controller: {','.join(bad) or repr(text)} is not one of {', '.join(LAWS)}")
+    if bad:
+        raise ConfigError(f"--controller: {','.join(bad)} is not one of {', '.join(LAWS)}")
+    if len(set(laws)) != len(laws):
+        raise ConfigError(f"--controller: {text!r} names a law twice")
     return laws
 
 
@@ -35,10 +44,13 @@ def run(args: argparse.Namespace) -> int:
 
     laws = parse_controllers(args.controller)
     scenario = load_scenario(args.scenario)
+    output_file("--json", args.json)
+    output_dir("--plots", args.plots)
     results = [run_scenario(scenario, law, args.output) for law in laws]
     runs = [metrics(r.series()) for r in results]
     print(f"scenario {args.scenario}: {scenario.file.duration_s:g} s, dt {scenario.file.dt_s:g} s, "
           f"vehicle {scenario.vehicle.name}")
     print(table(runs))
-    write_outputs(runs, [r.series() for r in results], args.json, args.plots)
+    write_outputs(runs, [r.series() for r in results], args.json, args.plots,
+                  title=f"{Path(args.scenario).stem} (in-process simulation)", date=time.strftime("%Y-%m-%d %H:%M"))
     return 0
