@@ -30,8 +30,8 @@ the pacer drops the backlog instead of racing to catch up (simulated time then r
    A rejected setpoint (NaN, out of range) still counts as an answer; it is just not applied.
 3. Answer every sample from the first one you see, also before arming and before OFFBOARD (as PX4's offboard
    pre-stream). At start-up the mock holds simulated time at the first sample until the first answer arrives
-   (re-sending that sample every grace period and a HEARTBEAT every wall second so peers can find it), so a
-   run does not depend on how long the peer took to start (under link faults: see 10.).
+   (re-sending that sample every 0.3 s, or the grace if shorter, and a HEARTBEAT every wall second so peers can
+   find it), so a run does not depend on how long the peer took to start (under link faults: see 10.).
 4. If no answer comes within the wall-clock grace (`--lockstep-grace`, default 0.3 s), the mock runs by itself
    at `--lockstep-idle-speed` times real time (default 1.0), so failsafes (offboard loss, auto-disarm) still
    happen in simulated time. An answer to any of the last few samples sent puts it back into lockstep from

@@ -145,6 +145,15 @@ class _Protocol(asyncio.DatagramProtocol):
         pass
 
 
+START_RESEND_S = 0.3     # before the first answer: re-send the first sample (and announce) this often (wall s)
+
+
+def _wait_period_s(gate: LockstepGate) -> float:
+    """How long the lockstep loop waits (wall s) before it re-sends the pending sample: the grace once a peer has
+    answered, at most START_RESEND_S before (so a long grace does not slow the start-up handshake)."""
+    return gate.grace_s if gate.ever_answered else min(gate.grace_s, START_RESEND_S)
+
+
 class MockAutopilot:
     """A simulated PX4 / ArduPilot multicopter on a UDP MAVLink endpoint."""
 
@@ -331,7 +340,7 @@ class MockAutopilot:
                 # answered, an answer steps the physics at once in the datagram callback (_fast, see _answered):
                 # this loop then only keeps the grace (restarted for each new sample awaited)
                 t_wait = loop.time()
-                t_check = t_wait + gate.grace_s
+                t_check = t_wait + _wait_period_s(gate)
                 awaited = self._awaited
                 while gate.pending_ms is not None:
                     fut = loop.create_future()
@@ -354,11 +363,11 @@ class MockAutopilot:
                     now = loop.time()
                     if self._awaited != awaited:         # stepped on meanwhile: a newer sample is awaited
                         awaited = self._awaited
-                        t_wait, t_check = now, now + gate.grace_s
+                        t_wait, t_check = now, now + _wait_period_s(gate)
                         continue
                     if now < t_check:
                         continue
-                    t_check = now + gate.grace_s
+                    t_check = now + _wait_period_s(gate)
                     if gate.ever_answered and now - t_wait >= gate.grace_s:
                         if self._faulty and gate.skips < LOCKSTEP_MAX_SKIPS:
                             gate.skip()                  # faults: a delivered sample the peer did not answer

@@ -184,8 +184,8 @@ def tick_values(values, pos, vel, q, rates, ref_pos, ref_vel, scalars, track, k:
     fx, fy, fz, tx, ty, tz = scalars[17], scalars[18], scalars[19], scalars[20], scalars[21], scalars[22]
     if tx == tx and ty == ty and tz == tz:
         cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
-        gx = tx + 0.0 * ty + 0.0 * tz                      # W^T tau summed as the matrix product does
-        gy = 0.0 * tx + cr * ty + -sr * tz
+        gx = tx                                            # W(eta)^T tau
+        gy = cr * ty - sr * tz
         gz = -sp * tx + sr * cp * ty + cr * cp * tz
     else:
         gx = gy = gz = math.nan

@@ -73,8 +73,11 @@ class HoverPeer:
 
 
 async def open_pair(options_kw: dict, n_samples: int, **peer_kw):
-    """A peer socket first, then a lockstep mock that sends to it from t = 0 (no discovery needed)."""
+    """A peer socket first, then a lockstep mock that sends to it from t = 0 (no discovery needed). The gate's
+    wall-clock grace defaults to 30 s: this peer answers every new sample, so the grace only matters when the
+    machine is loaded, and a missed grace (a skipped sample) would make the run depend on the host's speed."""
     from mock_autopilot.server import MockAutopilot, MockOptions
+    options_kw = {"lockstep_grace_s": 30.0, **options_kw}
     peer = await Peer.open(("127.0.0.1", 9), **peer_kw)
     local = peer.transport.get_extra_info("sockname")[:2]
     mock = MockAutopilot(MockOptions(bind=("127.0.0.1", 0), remote=local, lockstep=True, **options_kw))

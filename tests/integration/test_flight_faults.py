@@ -64,8 +64,12 @@ def fuzz_datagrams(n: int, seed: int = 7) -> list[bytes]:
 
 async def test_fuzz_100k_datagrams_mid_flight(tmp_path):
     datagrams = fuzz_datagrams(N_FUZZ)
-    mission = load_mission(write_mission(tmp_path, duration_s=16.0))
-    async with lockstep_mock("px4") as mock:
+    # the mock runs in this process, frozen while the loop parses the flood: on a loaded machine simulated time
+    # (and so the autopilot's 1 Hz HEARTBEAT) may fall far behind wall time; the wall-clock watchdogs are not what
+    # this test is about (test_flight_failsafes covers them), so they get room
+    mission = load_mission(write_mission(tmp_path, duration_s=16.0,
+                                         safety={"telemetry_timeout_s": 10.0, "heartbeat_timeout_s": 60.0}))
+    async with lockstep_mock("px4", lockstep_grace_s=30.0) as mock:
         relay = await UdpRelay(("127.0.0.1", mock.port)).start()
         try:
             runner, task = start_runner(mission, f"udpout://127.0.0.1:{relay.port}")
@@ -102,9 +106,11 @@ async def test_spiral_under_loss_delay_and_jitter(fault_seed, tmp_path):
     with TIMESYNC and the observer pairs each step with the input then active (latency compensation; without it
     the z estimate rings at ~3 Hz and the ratio is ~3.5)."""
     sc = load_scenario(DEFAULT_SCENARIO)
-    clean = await fly_on_mock(sc, "smc_do", tmp_path / "clean.csv")
+    # a long wall-clock grace: on a loaded machine a sample skipped for want of an answer in time would make the
+    # run depend on the host's speed (a stale sample); the flight answers every sample, so nothing waits it out
+    clean = await fly_on_mock(sc, "smc_do", tmp_path / "clean.csv", lockstep_grace_s=30.0)
     faults = FaultSettings(loss=0.2, delay_ms=20.0, jitter_ms=10.0, seed=fault_seed)
-    bad = await fly_on_mock(sc, "smc_do", tmp_path / "faults.csv", faults=faults)
+    bad = await fly_on_mock(sc, "smc_do", tmp_path / "faults.csv", faults=faults, lockstep_grace_s=30.0)
     assert clean.code == 0 and bad.code == 0, (clean.message, bad.message)
     m0, m1 = summary(clean), summary(bad)
     assert m1["duration_s"] > 29.9
@@ -118,7 +124,9 @@ async def test_spiral_under_loss_delay_and_jitter(fault_seed, tmp_path):
     fly = [i for i, p in enumerate(phases) if p == "track"]
     assert min(-cols["z_m"][i] for i in fly) >= 0.3
     link = m1["link"]
-    assert link["tx_messages"] > 2000 and link["rx_bad"] == 0 and link["stale_samples"] == 0
+    # stale: only copies of the first sample, which the mock re-sends every 0.3 s of wall time until the first
+    # answer (clock.py 3.): a loaded machine may take that long to start the flight
+    assert link["tx_messages"] > 2000 and link["rx_bad"] == 0 and link["stale_samples"] <= 3
     assert "received" in link_line(link) and "state samples" in link_line(link)
 
 

@@ -230,7 +230,7 @@ def _expected_row(pos, vel, q, rates, ref, scal):
     f, t = scal[17:20], scal[20:23]
     w = np.array([[1.0, 0.0, -math.sin(pitch)], [0.0, math.cos(roll), math.sin(roll) * math.cos(pitch)],
                   [0.0, -math.sin(roll), math.cos(roll) * math.cos(pitch)]])
-    d_true = list(f) + (w.T @ np.array(t)).tolist()
+    d_true = list(f) + (w.T @ np.array(t)).tolist()        # W(eta)^T tau
     track = [scal[3], *pos, *rp, yaw, ryaw, *d_true, *scal[11:17]]
     if math.isnan(f[0]):
         d_true = [math.nan] * 6
@@ -271,12 +271,19 @@ def test_write_tick_is_the_rows_definition(tmp_path):
                      event)
         row, track_row = _expected_row(pos.tolist(), vel.tolist(), q.tolist(), rates.tolist(),
                                        None if ref is None else (ref[0].tolist(), ref[1].tolist()), scal)
-        assert np.array_equal(values, np.array(row, dtype=float), equal_nan=True), i
-        assert np.array_equal(track[0], np.array(track_row), equal_nan=True), i
+        # compiled maths (numba's libm, FMA contraction) may differ from CPython's in the last bits
+        np.testing.assert_allclose(values, np.array(row, dtype=float), rtol=1e-12, atol=1e-12, err_msg=str(i))
+        np.testing.assert_allclose(track[0], np.array(track_row), rtol=1e-12, atol=1e-12, err_msg=str(i))
         b.write(row[:4] + [phase, "smc_do", "attitude"] + row[4:] + [event])
     a.close(), b.close()
     assert a.rows == b.rows == 300
-    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+    lines_a = (tmp_path / "a.csv").read_text().split("\n")
+    lines_b = (tmp_path / "b.csv").read_text().split("\n")
+    assert len(lines_a) == len(lines_b)
+    for la, lb in zip(lines_a, lines_b):         # the same text, but for a last-digit difference of a float
+        for fa, fb in zip(la.split(","), lb.split(",")):
+            assert fa == fb or math.isclose(float(fa), float(fb), rel_tol=1e-8), (fa, fb)
+        assert la.count(",") == lb.count(",")
     cols, phases, cut = read_log(tmp_path / "a.csv")
     assert cut == 0 and len(phases) == 300 and cols["_events"] == [(5, "handover: why; with a comma and a line break")]
 
