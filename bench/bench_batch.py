@@ -19,6 +19,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+os.environ.setdefault("OFFBOARD_JIT", "1")   # benchmarks measure the compiled kernels (offboard/jit.py)
 
 from mock_autopilot.batch import BatchParameters, run_batch  # noqa: E402
 from offboard.settings import load_scenario  # noqa: E402

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import os
 import sys
 import time
 from pathlib import Path
@@ -16,6 +17,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+os.environ.setdefault("OFFBOARD_JIT", "1")   # benchmarks measure the compiled kernels (offboard/jit.py)
 
 from mock_autopilot.disturbance import Disturbances  # noqa: E402
 from mock_autopilot.plant import Plant  # noqa: E402

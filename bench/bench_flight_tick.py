@@ -33,6 +33,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+os.environ.setdefault("OFFBOARD_JIT", "1")   # benchmarks measure the compiled kernels (offboard/jit.py)
 
 from offboard.commands.fly import prepare  # noqa: E402
 from offboard.flight import FlightRunner  # noqa: E402

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import yaml
 
+os.environ.setdefault("OFFBOARD_JIT", "1")   # benchmarks measure the compiled kernels (offboard/jit.py)
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "configs" / "scenarios" / "paper_spiral.yaml"
 

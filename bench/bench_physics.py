@@ -28,6 +28,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+os.environ.setdefault("OFFBOARD_JIT", "1")   # benchmarks measure the compiled kernels (offboard/jit.py)
 
 from mock_autopilot.disturbance import Disturbances  # noqa: E402
 from mock_autopilot.dynamics import QuadrotorDynamics  # noqa: E402

@@ -16,6 +16,7 @@ import sys
 import time
 from pathlib import Path
 
+os.environ.setdefault("OFFBOARD_JIT", "1")   # benchmarks measure the compiled kernels (offboard/jit.py)
 HERE = Path(__file__).resolve().parent
 # (name, script, options that make it this bench, sizing options that --quick drops)
 BENCHES = [

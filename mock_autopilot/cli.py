@@ -181,6 +181,8 @@ async def _main_async(options) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from offboard import jit
+    jit.configure("cached")                 # compiled physics if the kernels are cached (see offboard/cli.py)
     from offboard.config import ConfigError
     try:
         options = options_from_args(argv)

@@ -47,7 +47,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# where compiling the kernels pays (measured, docs/performance.md): `sweep` always (thousands of vehicles);
+# `sim`, `demo` and `fly` only if the kernels are already in numba's cache (a cold compile costs 30-60 s, the
+# uncompiled run 5-10 s; the flight's uncompiled tick is well inside a 250 Hz period); the other commands and
+# `fly --dry-run` never import numba. OFFBOARD_JIT=1 / 0 overrides.
+COMPILATION = {"sweep": True, "sim": "cached", "demo": "cached", "fly": "cached"}
+
+
+def choose_compilation(argv: list[str]) -> None:
+    """Decide, before any kernel module is imported, whether this process compiles its kernels (offboard.jit)."""
+    from . import jit
+    command = next((a for a in argv if not a.startswith("-")), None)
+    if command in COMPILATION and "--dry-run" not in argv:
+        jit.configure(COMPILATION[command])
+
+
 def main(argv: list[str] | None = None) -> int:
+    choose_compilation(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

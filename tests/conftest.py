@@ -2,6 +2,12 @@ from pathlib import Path
 
 import pytest
 
+from offboard import jit
+
+# the suite runs thousands of simulated seconds: the kernels are compiled where numba is installed (the [test]
+# extra brings it), decided before any kernel module is imported; OFFBOARD_JIT=0 runs them uncompiled
+jit.configure(True)
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
