@@ -1,4 +1,4 @@
-"""Speed of the vectorized batch simulator: vehicle-steps per second (1 ms physics steps, SMC+DO every 10 steps,
+"""Speed of the batch simulator (the scalar kernels over N vehicles): vehicle-steps per second (1 ms physics steps, SMC+DO every 10 steps,
 torque output, paper spiral with Dryden turbulence on, per-vehicle parameter errors and seeds) at N = 1, 100, 1000.
 
 Prints the numbers and writes bench/results_batch.json. Never gated in CI.

@@ -1,31 +1,31 @@
-"""Vectorized Monte-Carlo simulation: N vehicles of one scenario in one numpy state (the batch twin of `sim.py`).
+"""Monte-Carlo simulation: N vehicles of one scenario, each flown by the same scalar kernels as `sim.py`.
 
-`run_batch(scenario, law, params)` flies N copies of the scenario at once, each with its own true mass, inertia,
-model errors (nominal mass / inertia / hover-thrust scales, as `MismatchSettings`) and disturbance seed, with the
-controller vectorized too (`offboard.control.batch`). Vehicle i gives the same time series as
-`run_scenario(params.vehicle_scenario(scenario, i), law)` (to rounding; tested to 1e-9).
-
-Shared by all vehicles: the reference, the gains, the geometry and limits, the deterministic disturbances
-(sinusoid, constant wind, gust); per vehicle: the Dryden turbulence (seeded). Output 'torque' (the paper's
-experiment) only: the attitude output's PX4-like inner loop is not vectorized. World NED, body FRD, SI units.
+`run_batch(scenario, law, params)` flies N copies of the scenario, each with its own true mass, inertia, model
+errors (nominal mass / inertia / hover-thrust scales, as `MismatchSettings`), disturbance seed and, if given, its
+own controller gains. Each vehicle is a scalar controller (`offboard.build.build_controller`) and a `Plant`; one
+compiled loop (`fly_vehicle`) runs the controller's `tick` and the plant's `plant_step` over the whole run, as
+`run_scenario` does call by call. So vehicle i gives the time series of
+`run_scenario(params.vehicle_scenario(scenario, i), law)` (to rounding), and whatever the controller or the plant
+gain (state, loops, outputs) the batch flies too: there is no second implementation. Both outputs: 'torque' (the
+paper's experiment) and 'attitude' (the PX4-like inner loop). World NED, body FRD, SI units.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from types import SimpleNamespace
 from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from offboard.build import LAWS, build_trajectory, check_feasible
-from offboard.control.batch import BatchAllocator, BatchObserver, BatchSlidingModeController
-from offboard.control.law import SlidingModeGains
+from offboard.build import LAWS, build_controller, build_trajectory, check_feasible
+from offboard.control.law import tick
 from offboard.frames import GRAVITY_M_S2
-from offboard.settings import ControllerSettings, DrydenSettings, DisturbanceSettings, Scenario, VehicleSettings
+from offboard.jit import njit
+from offboard.settings import ControllerSettings, Scenario
 
-from .batch_dynamics import BatchDynamics, BatchMixer
-from .disturbance import ConstantWind, DrydenWind, OneMinusCosineGust, SinusoidDisturbance
+from .disturbance import Disturbances
+from .dynamics import X_POS_NED_M, X_QUAT, X_RATES_FRD_RAD_S, X_VEL_NED_M_S
+from .plant import Plant, clip01, clip_unit, plant_step, put_attitude_target, put_torque_target
 
 
 # --- per-vehicle parameters ----------------------------------------------------------------------------------------
@@ -88,9 +88,8 @@ class BatchParameters:
         return replace(scenario, vehicle=vehicle, file=replace(sf, seed=int(self.seed[i]), mismatch=mismatch))
 
 
-def _gains_per_vehicle(ctrls: Sequence[ControllerSettings], n: int) -> tuple[SimpleNamespace, np.ndarray]:
-    """Gains (6, N) of N controller files (a tuning generation in one batch) and their observer gains (6, N).
-    Everything else (observer form and bound, allocation limits) must be the same in all of them."""
+def _check_controllers(ctrls: Sequence[ControllerSettings], n: int) -> None:
+    """N controller files for N vehicles (a tuning generation in one batch), differing in their gains only."""
     if len(ctrls) != n:
         raise ValueError(f"controllers: {len(ctrls)} controller settings for {n} vehicles")
     first = ctrls[0]
@@ -99,144 +98,88 @@ def _gains_per_vehicle(ctrls: Sequence[ControllerSettings], n: int) -> tuple[Sim
                 or c.observer.d_max != first.observer.d_max):
             raise ValueError("controllers: the vehicles of one batch may differ in their gains only (observer "
                              "form, d_max and allocation must be equal)")
-    keys = ("lambda_per_s", "k_switch", "boundary_layer", "kappa", "k_linear_per_s")
-    gains = SimpleNamespace(**{k: np.array([getattr(c, k) for c in ctrls], dtype=float).T for k in keys})
-    return gains, np.array([c.observer.gain_per_s for c in ctrls], dtype=float).T
 
 
-def build_batch_controller(vehicle: VehicleSettings, ctrl: ControllerSettings | Sequence[ControllerSettings], law,
-                           output: str, params: BatchParameters) -> BatchSlidingModeController:
-    """`offboard.build.build_controller` for N vehicles: nominal model = truth times the parameter scales.
-    law: 'smc' | 'smc_do' for all, or a sequence of N of them (a mixed batch); ctrl: one controller file for all,
-    or a sequence of N that differ in their gains (e.g. the candidates of a tuning generation)."""
-    laws = [law] if isinstance(law, str) else list(law)
-    bad = sorted({x for x in laws if x not in LAWS})
-    if bad:
-        raise ValueError(f"unknown controller {bad[0]!r} (choose from {', '.join(LAWS)})")
-    if not isinstance(law, str) and len(laws) != params.n:
-        raise ValueError(f"law: {len(laws)} laws for {params.n} vehicles")
-    with_do = np.array([x == "smc_do" for x in laws]) if not isinstance(law, str) else np.full(params.n,
-                                                                                              law == "smc_do")
-    mass = params.mass_kg * params.mass_scale
-    inertia = np.asarray(params.inertia_kg_m2, dtype=float) * params.inertia_scale[:, None]
-    if isinstance(ctrl, ControllerSettings):
-        gains = SlidingModeGains(ctrl.lambda_per_s, ctrl.k_switch, ctrl.boundary_layer, ctrl.kappa,
-                                 ctrl.k_linear_per_s)
-        observer_gain = np.asarray(ctrl.observer.gain_per_s, dtype=float)
-    else:
-        gains, observer_gain = _gains_per_vehicle(ctrl, params.n)
-        ctrl = ctrl[0]
-    true_hover = params.mass_kg * GRAVITY_M_S2 / vehicle.max_total_thrust_n
-    hover = true_hover * params.hover_thrust_scale
-    max_rotor_n = mass * GRAVITY_M_S2 / (4.0 * hover)
-    al = ctrl.allocation
-    allocator = BatchAllocator(mass, max_rotor_n, vehicle.rotor_x_m, vehicle.rotor_y_m,
-                               vehicle.yaw_moment_per_thrust_m, math.radians(vehicle.tilt_max_deg), hover,
-                               al.thrust_min_fraction, al.thrust_max_fraction)
-    observer = None
-    if with_do.any():
-        ob = ctrl.observer
-        if ob.form != "auxiliary":
-            raise ValueError(f"observer.form: the batch simulator has the 'auxiliary' form only, not {ob.form!r}")
-        channels = (0, 1, 2, 3, 4, 5) if output == "torque" else (0, 1, 2)
-        observer = BatchObserver(params.n, observer_gain, ob.d_max, channels)
-    return BatchSlidingModeController(mass, inertia, gains, allocator, observer, with_do, output,
-                                      al.attitude_filter_rad_s)
+# reference columns of fly_vehicle's `refs` (one row per tick)
+REF_POS_NED_M = 0           # 3
+REF_VEL_NED_M_S = 3         # 3
+REF_ACC_NED_M_S2 = 6        # 3
+REF_YAW_RAD = 9
+REF_YAW_RATE_RAD_S = 10
+REF_YAW_ACC_RAD_S2 = 11
+N_REF = 12
+
+# slots of a vehicle's accumulators (fly_vehicle's `acc`)
+ACC_SATURATED_TICKS = 0     # ticks whose translational demand the allocation could not deliver
+ACC_CHATTER_SQ = 1          # sum of squared tick-to-tick changes of the command sent
+ACC_HAS_PREV = 2            # 1.0 once a command was sent
+ACC_PREV_CMD = 3            # 4: the last command sent
+N_ACC = 7
 
 
-# --- disturbances --------------------------------------------------------------------------------------------------
-
-class BatchDryden:
-    """`DrydenWind` for N vehicles, each with its own seeded noise (same streams as N scalar filters)."""
-
-    def __init__(self, settings: DrydenSettings, seeds: np.ndarray, dt_s: float, chunk: int = 512) -> None:
-        ref = DrydenWind(settings, 0, dt_s)   # the filter constants, computed once by the scalar model
-        self.dt_s = ref.dt_s
-        self._a, self._g0, self._k, self._r3 = list(ref._a), ref._g0, list(ref._k), ref._r3
-        self._rngs = [np.random.default_rng(int(s)) for s in seeds]
-        self.n = n = len(self._rngs)
-        self._chunk = int(chunk)
-        self._noise = np.empty((n, self._chunk, 3))   # per vehicle its own contiguous stretch of its stream
-        self._ni = self._chunk
-        self._x0 = np.zeros(n)
-        self._y1 = np.zeros((2, n))     # first stage, east and down
-        self._y2 = np.zeros((2, n))     # second stage
-        self._a12 = np.array(self._a[1:])[:, None]
-        self._b12 = 1.0 - self._a12
-        self._k12 = np.array(self._k[1:])[:, None]
-        self._steps = 0
-        self._t_s = 0.0
-        self.value = np.zeros((3, n))
-
-    def step(self) -> np.ndarray:
-        """Advance one dt_s; the turbulence velocity (3, N) (m/s, NED)."""
-        if self._ni >= self._chunk:
-            for i, rng in enumerate(self._rngs):
-                rng.standard_normal(out=self._noise[i])
-            self._ni = 0
-        noise = self._noise[:, self._ni, :].T      # (3, N)
-        self._ni += 1
-        out = np.empty((3, self.n))
-        self._x0 *= self._a[0]
-        self._x0 += self._g0 * noise[0]
-        np.multiply(self._k[0], self._x0, out=out[0])
-        # east and down together: y1' = a y1 + (1 - a) n; y2' = a y2 + (1 - a) y1; out = k (r3 y1 + (1 - r3) y2)
-        a, b, k, r3 = self._a12, self._b12, self._k12, self._r3
-        y1, y2 = self._y1, self._y2
-        y2 *= a
-        y2 += b * y1
-        y1 *= a
-        y1 += b * noise[1:]
-        o = out[1:]
-        np.multiply(r3, y1, out=o)
-        o += (1.0 - r3) * y2
-        o *= k
-        self._steps += 1
-        self._t_s = self._steps * self.dt_s
-        self.value = out
-        return out
-
-    def update(self, t_s: float) -> np.ndarray:
-        while self._t_s + 0.5 * self.dt_s <= t_s:
-            self.step()
-        return self.value
-
-
-class BatchDisturbances:
-    """`Disturbances` for N vehicles: shared sinusoid / wind / gust, per-vehicle Dryden."""
-
-    _ZERO = np.zeros((3, 1))
-
-    def __init__(self, settings: DisturbanceSettings, seeds: np.ndarray, dt_s: float) -> None:
-        sin = SinusoidDisturbance(settings.sinusoid)
-        wind = ConstantWind(settings.wind_ned_m_s)
-        gust = OneMinusCosineGust(settings.gust)
-        self.sinusoid = None if sin.is_zero else sin
-        self.wind = None if wind.is_zero else wind
-        self.gust = None if gust.is_zero else gust
-        self.dryden = BatchDryden(settings.dryden, seeds, dt_s) if settings.dryden.enabled else None
-
-    def update(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(force (3, 1) N NED, torque (3, 1) N m FRD, wind (3, 1) or (3, N) m/s NED) at t_s."""
-        z = self._ZERO
-        force = torque = z
-        if self.sinusoid is not None:
-            f, tq = self.sinusoid.update(t_s)
-            force, torque = np.array(f)[:, None], np.array(tq)[:, None]
-        if self.wind is None and self.gust is None and self.dryden is None:
-            return force, torque, z
-        w = [0.0, 0.0, 0.0]
-        for model in (self.wind, self.gust):
-            if model is not None:
-                m = model.update(t_s)
-                w = [w[0] + m[0], w[1] + m[1], w[2] + m[2]]
-        wind = np.array(w)[:, None]
-        if self.dryden is not None:
-            wind = wind + self.dryden.update(t_s)
-        return force, torque, wind
+@njit
+def fly_vehicle(k: int, j: int, n_sub: int, torque_output: bool, ctrl_args: tuple, plant_args: tuple,
+                tau_scale_n_m, t_s: np.ndarray, refs: np.ndarray, err: np.ndarray, record: bool,
+                pos_rec: np.ndarray, dh_rec: np.ndarray, acc: np.ndarray) -> tuple[int, int]:
+    """One vehicle's run from tick k, physics sub-step j: per tick the state sample (the truth), the controller's
+    `tick(*ctrl_args, ...)` on it, the setpoint into the plant as the MAVLink intake hands it over
+    (put_*_target), then n_sub `plant_step(*plant_args)`. Writes err[k] = |p - p_ref| (m) and, with record,
+    position and d_hat; accumulates saturation and chatter into acc (ACC_*). Returns (len(t_s), 0) at the end,
+    or the (tick, sub-step) to resume at when the plant's Dryden noise block ran out (refill it, call again)."""
+    x, dyn_x = plant_args[3], plant_args[5]
+    n_ticks = len(t_s)
+    while k < n_ticks:
+        if j == 0:
+            r = refs[k]
+            e0 = dyn_x[X_POS_NED_M] - r[REF_POS_NED_M]
+            e1 = dyn_x[X_POS_NED_M + 1] - r[REF_POS_NED_M + 1]
+            e2 = dyn_x[X_POS_NED_M + 2] - r[REF_POS_NED_M + 2]
+            err[k] = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            if record:
+                for i in range(3):
+                    pos_rec[k, i] = dyn_x[X_POS_NED_M + i]
+            out = tick(*ctrl_args, t_s[k], dyn_x[X_POS_NED_M:X_POS_NED_M + 3],
+                       dyn_x[X_VEL_NED_M_S:X_VEL_NED_M_S + 3], dyn_x[X_QUAT:X_QUAT + 4],
+                       dyn_x[X_RATES_FRD_RAD_S:X_RATES_FRD_RAD_S + 3], r[REF_POS_NED_M:REF_POS_NED_M + 3],
+                       r[REF_VEL_NED_M_S:REF_VEL_NED_M_S + 3], r[REF_ACC_NED_M_S2:REF_ACC_NED_M_S2 + 3],
+                       r[REF_YAW_RAD], r[REF_YAW_RATE_RAD_S], r[REF_YAW_ACC_RAD_S2])
+            u, d_hat, thrust_n, thrust_norm, q_sp, torque = out[0], out[2], out[6], out[7], out[8], out[9]
+            if record:
+                for i in range(6):
+                    dh_rec[k, i] = d_hat[i]
+            if torque_output:
+                c1 = clip_unit(torque[0] / tau_scale_n_m[0])
+                c2 = clip_unit(torque[1] / tau_scale_n_m[1])
+                c3 = clip_unit(torque[2] / tau_scale_n_m[2])
+                put_torque_target(x, tau_scale_n_m, c1, c2, c3, thrust_norm)
+            else:
+                put_attitude_target(x, q_sp[0], q_sp[1], q_sp[2], q_sp[3], thrust_norm)
+                c1, c2, c3 = q_sp[1], q_sp[2], q_sp[3]
+            c0 = clip01(thrust_norm)
+            # saturation: the thrust vector allocated (along the setpoint's body z) against the demand u_p
+            qw, qx, qy, qz = q_sp[0], q_sp[1], q_sp[2], q_sp[3]
+            fx = u[0] + thrust_n * (2.0 * (qx * qz + qw * qy))
+            fy = u[1] + thrust_n * (2.0 * (qy * qz - qw * qx))
+            fz = u[2] + thrust_n * (1.0 - 2.0 * (qx * qx + qy * qy))
+            if not (math.sqrt(fx * fx + fy * fy + fz * fz)
+                    <= 1e-6 * (math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]) + 1.0)):
+                acc[ACC_SATURATED_TICKS] += 1.0
+            if acc[ACC_HAS_PREV] != 0.0:
+                d0, d1 = c0 - acc[ACC_PREV_CMD], c1 - acc[ACC_PREV_CMD + 1]
+                d2, d3 = c2 - acc[ACC_PREV_CMD + 2], c3 - acc[ACC_PREV_CMD + 3]
+                acc[ACC_CHATTER_SQ] += d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3
+            acc[ACC_HAS_PREV] = 1.0
+            acc[ACC_PREV_CMD], acc[ACC_PREV_CMD + 1], acc[ACC_PREV_CMD + 2], acc[ACC_PREV_CMD + 3] = c0, c1, c2, c3
+        while j < n_sub:
+            if plant_step(*plant_args):
+                return k, j
+            j += 1
+        j = 0
+        k += 1
+    return k, 0
 
 
-# --- the run -------------------------------------------------------------------------------------------------------
+# --- the run ---------------------------------------------------------------------------------------------------------
 
 @dataclass
 class BatchResult:
@@ -276,78 +219,76 @@ def run_batch(scenario: Scenario, law, params: BatchParameters, output: str | No
               record: bool = False, progress: Callable[[int, int], None] | None = None,
               controllers: Sequence[ControllerSettings] | None = None) -> BatchResult:
     """Fly params.n vehicles of the scenario with controller `law` ('smc' | 'smc_do', or a sequence of N of them:
-    both laws in one batch, which amortizes numpy's per-call cost over more vehicles).
-    controllers: N controller settings that differ in their gains only (vehicle i flies controllers[i]); default
-    the scenario's controller file for all.
+    both laws in one batch). controllers: N controller settings that differ in their gains only (vehicle i flies
+    controllers[i]); default the scenario's controller file for all. output: 'torque' | 'attitude' (default the
+    scenario's).
 
     The scenario's vehicle mass/inertia, mismatch and seed are replaced by params (see `BatchParameters`).
-    progress(done_ticks, total_ticks) is called about every 1% of the run."""
+    progress(done_ticks, total_ticks) is called about every 1% of the run. Command chatter: the normalized thrust
+    and the normalized torques sent (torque output) or the setpoint quaternion's vector part (attitude output)."""
     sf, vehicle = scenario.file, scenario.vehicle
     output = output or sf.output
-    if output != "torque":
-        raise ValueError(f"output: the batch simulator flies 'torque' only, not {output!r}")
+    if output not in ("torque", "attitude"):
+        raise ValueError(f"output: the batch simulator flies 'torque' or 'attitude', not {output!r}")
+    n = params.n
+    laws = [law] * n if isinstance(law, str) else list(law)
+    bad = sorted({x for x in laws if x not in LAWS})
+    if bad:
+        raise ValueError(f"unknown controller {bad[0]!r} (choose from {', '.join(LAWS)})")
+    if len(laws) != n:
+        raise ValueError(f"law: {len(laws)} laws for {n} vehicles")
+    if controllers is not None:
+        _check_controllers(controllers, n)
     traj = build_trajectory(sf.trajectory, scenario.path, sf.duration_s)
     check_feasible(traj, sf.trajectory, vehicle, scenario.controller, sf.duration_s, scenario.path)
-    n = params.n
-    ctrl = build_batch_controller(vehicle, scenario.controller if controllers is None else controllers, law,
-                                  output, params)
-    dist = BatchDisturbances(sf.disturbance, params.seed, sf.physics_dt_s)
-    dyn = BatchDynamics(vehicle, params.mass_kg, params.inertia_kg_m2)
-    mixer = BatchMixer(vehicle)
-    ref0 = traj.sample(0.0)
-    dyn.reset(ref0.position_ned_m, ref0.yaw_rad, params.mass_kg * GRAVITY_M_S2 / 4.0)
-    nominal_max_torque = np.asarray(vehicle.max_torque_frd_n_m, dtype=float)[:, None]
-    thrust_full = vehicle.max_total_thrust_n
 
     n_ticks = int(round(sf.duration_s / sf.dt_s))
     n_sub = int(round(sf.dt_s / sf.physics_dt_s))
-    pdt = sf.physics_dt_s
-    t_arr = np.empty(n_ticks)
-    refs = np.empty((n_ticks, 3))
-    err = np.empty((n_ticks, n))
-    pos_rec = np.empty((n_ticks, n, 3)) if record else None
-    dh_rec = np.empty((n_ticks, n, 6)) if record else None
-    every = max(1, n_ticks // 100)
-    sat_ticks = np.zeros(n)
-    chatter_sq = np.zeros(n)
-    cmd_prev = None
+    t_arr = np.arange(n_ticks) * sf.dt_s
+    refs = np.empty((n_ticks, N_REF))
     for k in range(n_ticks):
-        t = k * sf.dt_s
-        ref = traj.sample(t)
-        pos = dyn.position
-        e = pos - ref.position_ned_m[:, None]
-        err[k] = np.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
-        t_arr[k] = t
-        refs[k] = ref.position_ned_m
-        out = ctrl.update(t, pos, dyn.velocity, dyn.quaternion, dyn.rates, ref)
-        if record:
-            pos_rec[k] = pos.T
-            dh_rec[k] = out.d_hat.T
-        # the MAVLink intake of the torque setpoint (Plant.set_torque_target), then the mixer: both are constant
-        # until the next tick, so the motor commands are too
-        v = out.torque_frd_n_m / nominal_max_torque
-        v = np.where(np.isnan(v), 1.0, np.clip(v, -1.0, 1.0)) * nominal_max_torque
-        tn = out.thrust_normalized
-        tn = np.where(tn > 0.0, np.minimum(tn, 1.0), 0.0)
-        cmd = mixer.mix(tn * thrust_full, v)
-        # saturation: the thrust vector allocated (along the setpoint's body z) against the translational demand
-        qw, qx, qy, qz = out.attitude_sp
-        f = out.u[:3]
-        fx = f[0] + out.thrust_n * (2.0 * (qx * qz + qw * qy))
-        fy = f[1] + out.thrust_n * (2.0 * (qy * qz - qw * qx))
-        fz = f[2] + out.thrust_n * (1.0 - 2.0 * (qx * qx + qy * qy))
-        sat_ticks += ~(np.sqrt(fx * fx + fy * fy + fz * fz) <= 1e-6 * (np.sqrt(f[0] * f[0] + f[1] * f[1]
-                                                                              + f[2] * f[2]) + 1.0))
-        cmd_now = np.concatenate((tn[None, :], v / nominal_max_torque))
-        if cmd_prev is not None:
-            chatter_sq += np.square(cmd_now - cmd_prev).sum(axis=0)
-        cmd_prev = cmd_now
-        for _ in range(n_sub):
-            force, torque, wind = dist.update(dyn.t_s)
-            dyn.step(pdt, cmd, force, torque, wind)
-        if progress is not None and ((k + 1) % every == 0 or k + 1 == n_ticks):
-            progress(k + 1, n_ticks)
-    return BatchResult(controller=law if isinstance(law, str) else ",".join(dict.fromkeys(law)), output=output, dt_s=sf.dt_s, t_s=t_arr, reference_ned_m=refs,
-                       error_norm_m=err, position_ned_m=pos_rec, d_hat=dh_rec,
-                       saturation_share=sat_ticks / n_ticks,
-                       command_chatter=np.sqrt(chatter_sq / max(n_ticks - 1, 1)))
+        ref = traj.sample(float(t_arr[k]))
+        refs[k, REF_POS_NED_M:REF_POS_NED_M + 3] = ref.position_ned_m
+        refs[k, REF_VEL_NED_M_S:REF_VEL_NED_M_S + 3] = ref.velocity_ned_m_s
+        refs[k, REF_ACC_NED_M_S2:REF_ACC_NED_M_S2 + 3] = ref.acceleration_ned_m_s2
+        refs[k, REF_YAW_RAD:REF_YAW_ACC_RAD_S2 + 1] = (ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_acceleration_rad_s2)
+    ref0 = traj.sample(0.0)
+    err = np.empty((n, n_ticks))
+    pos_rec = np.empty((n, n_ticks, 3)) if record else np.empty((n, 1, 3))
+    dh_rec = np.empty((n, n_ticks, 6)) if record else np.empty((n, 1, 6))
+    acc = np.zeros((n, N_ACC))
+    tau_scale = tuple(float(v) for v in vehicle.max_torque_frd_n_m)
+    mode = "torque" if output == "torque" else "attitude"
+    reported = 0
+    for i in range(n):
+        sc = params.vehicle_scenario(scenario, i)
+        ctrl = build_controller(sc.vehicle, sc.controller if controllers is None else controllers[i], laws[i],
+                                output, sc.file.mismatch)
+        if not ctrl.python_free:
+            raise ValueError("observer: the batch simulator needs the 'auxiliary' observer form without input "
+                             "delay")
+        disturbances = Disturbances.from_settings(sf.disturbance, sc.file.seed, sf.physics_dt_s)
+        plant = Plant(sc.vehicle, disturbances, position_ned_m=ref0.position_ned_m, yaw_rad=ref0.yaw_rad,
+                      physics_dt_s=sf.physics_dt_s)
+        plant.dynamics.reset(ref0.position_ned_m, ref0.yaw_rad,
+                             motor_thrust_n=[sc.vehicle.mass_kg * GRAVITY_M_S2 / 4.0] * 4)
+        plant_args = plant.step_arguments(mode)
+        k, j = 0, 0
+        while True:
+            k, j = fly_vehicle(k, j, n_sub, output == "torque", ctrl.kernel_args, plant_args, tau_scale, t_arr,
+                               refs, err[i], record, pos_rec[i], dh_rec[i], acc[i])
+            if k >= n_ticks:
+                break
+            disturbances.refill_noise()
+        if progress is not None:
+            done = (i + 1) * n_ticks // n
+            if done * 100 // n_ticks > reported * 100 // n_ticks or i + 1 == n:
+                reported = done
+                progress(done, n_ticks)
+    return BatchResult(controller=law if isinstance(law, str) else ",".join(dict.fromkeys(law)), output=output,
+                       dt_s=sf.dt_s, t_s=t_arr, reference_ned_m=refs[:, REF_POS_NED_M:REF_POS_NED_M + 3].copy(),
+                       error_norm_m=err.T.copy(),
+                       position_ned_m=pos_rec.transpose(1, 0, 2).copy() if record else None,
+                       d_hat=dh_rec.transpose(1, 0, 2).copy() if record else None,
+                       saturation_share=acc[:, ACC_SATURATED_TICKS] / n_ticks,
+                       command_chatter=np.sqrt(acc[:, ACC_CHATTER_SQ] / max(n_ticks - 1, 1)))

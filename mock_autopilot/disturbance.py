@@ -12,6 +12,7 @@ stream as one draw per step) and the kernels only read the block.
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import Sequence
 
@@ -174,6 +175,19 @@ def dryden_update(p: np.ndarray, x: np.ndarray, noise: np.ndarray, t_s: float) -
     return False
 
 
+@functools.lru_cache(maxsize=64)
+def _lateral_variance(a: float) -> float:
+    """Stationary variance of the lateral/vertical Dryden output (sqrt3 y1 + (1 - sqrt3) y2) for unit white noise
+    through y1' = a y1 + (1 - a) n, y2' = a y2 + (1 - a) y1 (discrete Lyapunov equation; cached: a batch builds
+    the same filter for every vehicle)."""
+    r3 = math.sqrt(3.0)
+    f = np.array([[a, 0.0], [1.0 - a, a]])
+    g = np.array([[1.0 - a], [0.0]])
+    h = np.array([r3, 1.0 - r3])
+    p = np.linalg.solve(np.eye(4) - np.kron(f, f), (g @ g.T).reshape(4)).reshape(2, 2)
+    return float(h @ p @ h)
+
+
 class DrydenWind:
     """Dryden turbulence (MIL-F-8785C low-altitude forms) as discrete shaping filters on seeded white noise.
 
@@ -204,12 +218,7 @@ class DrydenWind:
         # east/down: y1' = a y1 + (1 - a) n; y2' = a y2 + (1 - a) y1; out = sqrt3 y1 + (1 - sqrt3) y2
         r3 = math.sqrt(3.0)
         for axis in (1, 2):
-            a = self._a[axis]
-            f = np.array([[a, 0.0], [1.0 - a, a]])
-            g = np.array([[1.0 - a], [0.0]])
-            h = np.array([r3, 1.0 - r3])
-            p = np.linalg.solve(np.eye(4) - np.kron(f, f), (g @ g.T).reshape(4)).reshape(2, 2)
-            var = float(h @ p @ h)
+            var = _lateral_variance(self._a[axis])
             self._k[axis] = sig[axis] / math.sqrt(var) if var > 0.0 else 0.0
         self._r3 = r3
         p = np.zeros(DRY_NP)

@@ -126,6 +126,44 @@ def plant_steps(n: int, mode: int, dt_s: float, thrust_full_n: float, x: np.ndar
 
 
 @njit
+def clip01(v: float) -> float:
+    """Normalized thrust as the intake takes it: 0..1, NaN -> 0."""
+    return 0.0 if not v > 0.0 else (1.0 if v > 1.0 else v)
+
+
+@njit
+def clip_unit(v: float) -> float:
+    """A normalized torque as the intake takes it: -1..1, NaN -> 1 (what Python's max(-1, min(1, nan)) gives)."""
+    return 1.0 if v != v else (-1.0 if v < -1.0 else (1.0 if v > 1.0 else v))
+
+
+@njit
+def put_torque_target(x: np.ndarray, tau_scale_n_m, tx: float, ty: float, tz: float, thrust_norm: float) -> None:
+    """The torque setpoint into the plant vector: normalized torques (-1..1 each, times tau_scale_n_m, FRD) and
+    normalized thrust (0..1)."""
+    x[X_TORQUE_SP_FRD] = clip_unit(tx) * tau_scale_n_m[0]
+    x[X_TORQUE_SP_FRD + 1] = clip_unit(ty) * tau_scale_n_m[1]
+    x[X_TORQUE_SP_FRD + 2] = clip_unit(tz) * tau_scale_n_m[2]
+    x[X_THRUST_NORM] = clip01(thrust_norm)
+
+
+@njit
+def put_attitude_target(x: np.ndarray, w: float, qx: float, qy: float, qz: float, thrust_norm: float) -> bool:
+    """The attitude setpoint (quaternion FRD -> NED, normalized here) and normalized thrust into the plant vector,
+    without rate feed-forward; False (nothing set) for a zero or non-finite quaternion."""
+    n = math.sqrt(w * w + qx * qx + qy * qy + qz * qz)
+    if not (n > 0.0 and n < math.inf):
+        return False
+    x[X_Q_SP] = w / n
+    x[X_Q_SP + 1] = qx / n
+    x[X_Q_SP + 2] = qy / n
+    x[X_Q_SP + 3] = qz / n
+    x[X_THRUST_NORM] = clip01(thrust_norm)
+    x[X_HAS_RATES_FF] = 0.0
+    return True
+
+
+@njit
 def _get3(v: np.ndarray, i: int) -> tuple[float, float, float]:
     return (v[i], v[i + 1], v[i + 2])
 
@@ -204,14 +242,8 @@ class Plant:
             raise ValueError("q_frd_to_ned: zero or non-finite quaternion")
         self._enter("attitude")
         x = self.x
-        x[X_Q_SP] = w / n
-        x[X_Q_SP + 1] = qx / n
-        x[X_Q_SP + 2] = qy / n
-        x[X_Q_SP + 3] = qz / n
-        x[X_THRUST_NORM] = _clip01(thrust_norm)
-        if body_rates_ff_frd is None:
-            x[X_HAS_RATES_FF] = 0.0
-        else:
+        put_attitude_target(x, w, qx, qy, qz, float(thrust_norm))
+        if body_rates_ff_frd is not None:
             r, p, y = float3(body_rates_ff_frd)
             x[X_RATES_FF_FRD] = r
             x[X_RATES_FF_FRD + 1] = p
@@ -222,14 +254,13 @@ class Plant:
         """Body rates (rad/s, FRD) and normalized collective thrust."""
         self._enter("rates")
         self.x[X_RATES_SP_FRD:X_RATES_SP_FRD + 3] = float3(rates_frd_rad_s)
-        self.x[X_THRUST_NORM] = _clip01(thrust_norm)
+        self.x[X_THRUST_NORM] = clip01(float(thrust_norm))
 
     def set_torque_target(self, torque_norm_frd: Sequence[float], thrust_norm: float) -> None:
         """Normalized body torque (each -1..1, times vehicle.max_torque_frd_n_m) and normalized thrust."""
         self._enter("torque")
-        self.x[X_TORQUE_SP_FRD:X_TORQUE_SP_FRD + 3] = [max(-1.0, min(1.0, float(v))) * s
-                                                       for v, s in zip(torque_norm_frd, self._tau_scale)]
-        self.x[X_THRUST_NORM] = _clip01(thrust_norm)
+        tx, ty, tz = float3(torque_norm_frd)
+        put_torque_target(self.x, self._tau_scale, tx, ty, tz, float(thrust_norm))
 
     def set_position_target(self, position_ned_m: Sequence[float | None] | None = None,
                             velocity_ned_m_s: Sequence[float | None] | None = None,
@@ -257,6 +288,12 @@ class Plant:
             if mode == "position":
                 self.position_controller.reset()
             self._set_mode(mode)
+
+    def step_arguments(self, mode: str) -> tuple:
+        """Enter setpoint mode `mode` (as its first setpoint would) and return `plant_step`'s arguments for it:
+        for a compiled loop that writes its setpoints into `x` itself (put_*_target), e.g. the batch."""
+        self._enter(mode)
+        return self._step_args
 
     def _set_mode(self, mode: str) -> None:
         self._mode = mode
@@ -328,11 +365,6 @@ class Plant:
     def disturbance_torque_frd_n_m(self) -> np.ndarray:
         """True disturbance torque (N m, FRD) of the last step: injected external torque + rotational damping."""
         return self.external_torque_frd_n_m + self.dynamics.damping_torque_frd_n_m
-
-
-def _clip01(v: float) -> float:
-    v = float(v)
-    return 0.0 if not v > 0.0 else (1.0 if v > 1.0 else v)
 
 
 def level_quaternion(yaw_rad: float = 0.0) -> np.ndarray:

@@ -29,8 +29,8 @@ class _OneLineError(Exception):
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sweep", help="Monte-Carlo sweep of a scenario over parameter errors and wind seeds "
-                       "(vectorized batch simulator)")
-    p.add_argument("scenario", help="scenario file, e.g. configs/scenarios/paper_spiral.yaml (torque output)")
+                       "(the batch simulator: the scalar kernels over N vehicles)")
+    p.add_argument("scenario", help="scenario file, e.g. configs/scenarios/paper_spiral.yaml (its output: torque or attitude)")
     p.add_argument("--n", default="1000", help="runs per controller (default 1000)")
     p.add_argument("--vary", default=DEFAULT_VARY, help=_HELP_VARY)
     p.add_argument("--controller", default="smc,smc_do", help="comma-separated list of smc, smc_do "
@@ -39,9 +39,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--geofence-m", default="1.0", help="a run stays within the geofence if its 3-D position "
                    "error never exceeds this many metres (default 1.0)")
     p.add_argument("--duration-s", default=None, help="override the scenario's duration (s)")
-    p.add_argument("--jobs", default=None, help="worker processes sharing the runs (default 1: all controllers "
-                   "in one vectorized batch, which is the fastest on a loaded or single core; 2 helps on two "
-                   "idle cores)")
+    p.add_argument("--jobs", default=None, help="worker processes sharing the runs (default 1; 2 helps on two idle "
+                   "cores)")
     p.add_argument("--json", metavar="PATH", help="write the summary and the per-run numbers as JSON")
     p.add_argument("--plots", metavar="DIR", help="write a histogram PNG of the per-run metrics into DIR")
     p.set_defaults(func=run)
@@ -84,9 +83,6 @@ def _parse(args: argparse.Namespace) -> dict:
 
 def _prepare(scenario, spec, duration_s):
     sf = scenario.file
-    if sf.output != "torque":
-        raise _OneLineError(f"{scenario.path}: output: the sweep flies 'torque' output only (the batch simulator "
-                            f"does not vectorize the attitude inner loop), not {sf.output!r}")
     if duration_s is not None:
         sf = dataclasses.replace(sf, duration_s=duration_s)
     if spec.wind_seed and not sf.disturbance.dryden.enabled:

@@ -268,6 +268,19 @@ class SlidingModeController:
              0.0, zero3, zero3, np.array([1.0, 0.0, 0.0, 0.0]), zero3, zero3, zero3, zero3, 0.0, 0.0, 0.0)
 
     @property
+    def kernel_args(self) -> tuple:
+        """`tick`'s leading arguments for this controller (its parameters and the state arrays the tick updates in
+        place): a compiled loop calls `tick(*kernel_args, t_s, state..., reference...)` as `update` does, e.g. the
+        batch over N vehicles. Only where `update` adds no Python around the tick (see `python_free`)."""
+        return self._fixed_args
+
+    @property
+    def python_free(self) -> bool:
+        """True if `update` is the tick alone (no acceleration-form observer, no input delay)."""
+        obs = self._observer
+        return obs is None or (self._observer_mode == OBSERVER_COMPILED and not obs.input_delay_s > 0.0)
+
+    @property
     def observer(self) -> DisturbanceObserver | None:
         """The disturbance observer (None for SMC); fixed at construction."""
         return self._observer

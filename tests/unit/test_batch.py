@@ -1,5 +1,5 @@
-"""The vectorized batch simulator equals N single runs of run_scenario (to 1e-9), with per-vehicle truth,
-model errors and Dryden seeds."""
+"""The batch simulator (the scalar kernels over N vehicles) equals N single runs of run_scenario (to 1e-9), with
+per-vehicle truth, model errors and Dryden seeds, in both outputs."""
 from __future__ import annotations
 
 import dataclasses
@@ -8,10 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mock_autopilot.batch import BatchDryden, BatchParameters, run_batch
-from mock_autopilot.disturbance import DrydenWind
+from mock_autopilot.batch import BatchParameters, run_batch
 from mock_autopilot.sim import run_scenario
-from offboard.settings import DrydenSettings, load_scenario
+from offboard.settings import load_scenario
 
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -34,11 +33,11 @@ def params(scenario):
                            hover_thrust_scale=np.array([1.0, 0.92, 1.07]), seed=np.array([1, 2, 3]))
 
 
-@pytest.mark.parametrize("law", ["smc", "smc_do"])
-def test_batch_equals_single_runs(scenario, params, law):
-    res = run_batch(scenario, law, params, record=True)
+@pytest.mark.parametrize("law, output", [("smc", "torque"), ("smc_do", "torque"), ("smc_do", "attitude")])
+def test_batch_equals_single_runs(scenario, params, law, output):
+    res = run_batch(scenario, law, params, record=True, output=output)
     for i in range(params.n):
-        single = run_scenario(params.vehicle_scenario(scenario, i), law)
+        single = run_scenario(params.vehicle_scenario(scenario, i), law, output)
         np.testing.assert_allclose(res.position_ned_m[:, i], single.position_ned_m, rtol=0, atol=1e-9)
         np.testing.assert_allclose(res.d_hat[:, i], single.d_hat, rtol=0, atol=1e-9)
         err = np.linalg.norm(single.position_ned_m - single.reference_ned_m, axis=1)
@@ -59,23 +58,12 @@ def test_batch_metrics_match_report(scenario, params):
             assert m[key][2] == pytest.approx(single[key], abs=1e-9)
 
 
-def test_batch_dryden_matches_scalar_streams():
-    settings = DrydenSettings(enabled=True)
-    seeds = np.array([7, 8, 9])
-    batch = BatchDryden(settings, seeds, 0.001, chunk=100)   # refills at other points than the scalar's 4096
-    scalars = [DrydenWind(settings, int(s), 0.001) for s in seeds]
-    for _ in range(450):
-        b = batch.step()
-        for i, d in enumerate(scalars):
-            assert tuple(b[:, i]) == d.step()
-
-
 def test_parameters_validate_shapes(scenario):
     p = BatchParameters.of_scenario(scenario, 2)
     with pytest.raises(ValueError, match="inertia_kg_m2"):
         dataclasses.replace(p, inertia_kg_m2=np.ones((3, 3)))
     with pytest.raises(ValueError, match="output"):
-        run_batch(scenario, "smc", p, output="attitude")
+        run_batch(scenario, "smc", p, output="rates")
 
 
 def test_mixed_batch_equals_single_law_batches(scenario, params):
