@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from offboard.build import build_controller, build_trajectory, check_feasible
+from offboard.control.allocation import attitude_to_rates
 from offboard.control.law import generalized_coordinates
 from offboard.control.types import VehicleState
 from offboard.frames import GRAVITY_M_S2, euler_rate_matrix, quat_to_rotation
@@ -75,10 +76,15 @@ def generalized_acceleration(st: RigidBodyState, q: np.ndarray, q_dot: np.ndarra
     return np.concatenate((st.acceleration_ned_m_s2, eta_ddot))
 
 
-def send_setpoint(plant: Plant, out, max_torque_frd_n_m: np.ndarray) -> None:
-    """Hand the tick's setpoint to the plant as the MAVLink intake would."""
+def send_setpoint(plant: Plant, out, max_torque_frd_n_m: np.ndarray, quaternion=None,
+                  rates_gain_per_s=(8.0, 8.0, 4.0)) -> None:
+    """Hand the tick's setpoint to the plant as the MAVLink intake would (rates output: the attitude setpoint
+    turned into body rates at the attitude `quaternion` the controller saw)."""
     if out.output == "torque":
         plant.set_torque_target(out.torque_frd_n_m / max_torque_frd_n_m, out.thrust_normalized)
+    elif out.output == "rates":
+        plant.set_rates_target(attitude_to_rates(np.asarray(quaternion), out.attitude_sp,
+                                                 np.asarray(rates_gain_per_s)), out.thrust_normalized)
     else:
         plant.set_attitude_target(out.attitude_sp, out.thrust_normalized)
 
@@ -115,7 +121,7 @@ def run_scenario(scenario: Scenario, law: str, output: str | None = None) -> Sim
                                               _applied_now(prev_out, st, q))
         ref = traj.sample(t)
         out = ctrl.update(t, vs, ref)
-        send_setpoint(plant, out, nominal_max_torque)
+        send_setpoint(plant, out, nominal_max_torque, vs.quaternion, sf.rates_gain_per_s)
         for _ in range(n_sub):
             plant.step()
         prev_out = out

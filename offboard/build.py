@@ -12,7 +12,7 @@ import numpy as np
 from . import trajectory as trajectories
 from .config import ConfigError
 from .control.allocation import Allocator
-from .control.law import SlidingModeController, SlidingModeGains
+from .control.law import LoopModel, SlidingModeController, SlidingModeGains
 from .control.model import UnifiedModel
 from .control.observer import DisturbanceObserver
 from .frames import GRAVITY_M_S2
@@ -48,8 +48,12 @@ def build_controller(vehicle: VehicleSettings, ctrl: ControllerSettings, law: st
         ob = ctrl.observer
         channels = (0, 1, 2, 3, 4, 5) if output == "torque" else (0, 1, 2)
         observer = DisturbanceObserver(model, ob.gain_per_s, ob.d_max, ob.form, channels)
+    lp = ctrl.loop
+    torque = output == "torque"     # the loop model is of the autopilot's attitude loop: not in torque output
+    loop = LoopModel(0.0 if torque else lp.prediction_s, 0.0 if torque else lp.thrust_time_constant_s,
+                     lp.velocity_blend_rad_s, ctrl.observer.output_filter_rad_s)
     return SlidingModeController(model, gains, allocator, observer, "tanh" if law == "smc_do" else "sat",
-                                 output, al.attitude_filter_rad_s)
+                                 output, al.attitude_filter_rad_s, loop)
 
 
 def build_trajectory(ts: TrajectorySettings, file: str | Path, duration_s: float | None = None

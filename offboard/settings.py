@@ -121,6 +121,24 @@ class ObserverSettings:
                             [20.0, 20.0, 20.0, 20.0, 20.0, 20.0], min=0.0, max=500.0, min_exclusive=True, shape=6)
     d_max: Vec6 = spec("N | N m", "bound of the estimate per channel (Assumption 1): forces N, torques N m",
                        [10.0, 10.0, 10.0, 1.0, 1.0, 1.0], min=0.0, max=1000.0, min_exclusive=True, shape=6)
+    output_filter_rad_s: float = spec("rad/s", "first-order low-pass of the estimate before it is fed forward "
+                                      "(keeps estimate noise out of the setpoints); 0: unfiltered", 0.0, min=0.0,
+                                      max=1000.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class LoopSettings:
+    """What the law knows of the loop it drives (attitude and rates output; see docs/control-law.md)."""
+    prediction_s: float = spec("s", "horizon over which the error is predicted with the applied acceleration "
+                               "before the law acts on it: the autopilot's effective attitude delay; 0: off",
+                               0.0, min=0.0, max=1.0)
+    thrust_time_constant_s: float = spec("s", "first-order lag of the applied collective thrust (rotor lag); the "
+                                         "observer and the prediction use the lagged thrust; 0: instantaneous",
+                                         0.0, min=0.0, max=1.0)
+    velocity_blend_rad_s: float = spec("rad/s", "crossover of the complementary velocity: below it the velocity "
+                                       "follows the position samples' rate of change (an estimator whose position "
+                                       "drifts against its velocity), above it the reported velocity; 0: the "
+                                       "reported velocity", 0.0, min=0.0, max=100.0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -151,6 +169,7 @@ class ControllerSettings:
                        min_exclusive=True, shape=6)
     observer: ObserverSettings = section(ObserverSettings, "disturbance observer")
     allocation: AllocationSettings = section(AllocationSettings, "allocation limits")
+    loop: LoopSettings = section(LoopSettings, "the autopilot's loop the law drives (attitude / rates output)")
 
 
 # --- trajectory -------------------------------------------------------------------------------------------------
@@ -244,9 +263,11 @@ class ScenarioFile:
     dt_s: float = spec("s", "controller period", 0.01, min=0.0, max=0.1, min_exclusive=True)
     physics_dt_s: float = spec("s", "physics step of the simulated vehicle", 0.001, min=0.0, max=0.01,
                                min_exclusive=True)
-    output: Literal["torque", "attitude"] = spec(
-        "", "torque: the unified 6-channel law into the rigid body; attitude: translational law + inner loop",
-        "torque")
+    output: Literal["torque", "attitude", "rates"] = spec(
+        "", "torque: the unified 6-channel law into the rigid body; attitude: translational law + inner loop; "
+        "rates: translational law + our attitude P loop -> body rates into the inner rate loop", "torque")
+    rates_gain_per_s: Vec3 = spec("1/s", "attitude error -> body rate gain of the 'rates' output",
+                                  [8.0, 8.0, 4.0], min=0.0, max=100.0, min_exclusive=True, shape=3)
     seed: int = spec("", "seed of every random process in the run", 1, min=0, max=2**32 - 1)
     disturbance: DisturbanceSettings = section(DisturbanceSettings, "disturbances")
     mismatch: MismatchSettings = section(MismatchSettings, "model mismatch")

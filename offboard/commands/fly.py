@@ -57,7 +57,7 @@ def prepare(mission: Mission):
     if ms.output == "torque" and ms.autopilot != "auto":
         raise ConfigError(f"{mission.path}: output: 'torque' (SET_ACTUATOR_CONTROL_TARGET) is taken by the bundled "
                           f"mock only, not by {ms.autopilot}; allowed here: attitude, rates")
-    law_output = "torque" if ms.output == "torque" else "attitude"
+    law_output = ms.output
     hover = ms.hover_thrust if ms.hover_thrust is not None else mission.vehicle.hover_thrust
     ctrl = build_controller(mission.vehicle, mission.controller, ms.law, law_output, hover_thrust=hover)
     return ctrl, traj, hover

@@ -17,9 +17,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scenario", help="scenario file, e.g. configs/scenarios/paper_spiral.yaml")
     p.add_argument("--controller", default="smc,smc_do",
                    help="smc | smc_do | a comma-separated list for a side-by-side table (default smc,smc_do)")
-    p.add_argument("--output", choices=("torque", "attitude"), default=None,
+    p.add_argument("--output", choices=("torque", "attitude", "rates"), default=None,
                    help="torque: unified 6-channel law into the rigid body; attitude: translational law + "
-                        "PX4-like inner loop (default: the scenario's)")
+                        "PX4-like inner loop; rates: translational law + our attitude P loop into the PX4-like "
+                        "rate loop (default: the scenario's)")
     p.add_argument("--json", metavar="PATH", help="write the metrics as JSON")
     p.add_argument("--plots", metavar="DIR", help="write PNG figures into DIR")
     p.set_defaults(func=run)

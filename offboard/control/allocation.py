@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from ..frames import GRAVITY_M_S2, rotation_to_quat
+from ..frames import GRAVITY_M_S2, quat_conjugate, quat_multiply, rotation_to_quat
 from ..jit import njit
 
 # slots of Allocator.params
@@ -130,6 +130,14 @@ def thrust_and_torque(params: np.ndarray, thrust_n: float, tx: float, ty: float,
     elif km <= 0:
         tz = 0.0
     return 4.0 * t, (tx, ty, tz), True
+
+
+def attitude_to_rates(q: np.ndarray, q_sp: np.ndarray, gain_per_s: np.ndarray) -> np.ndarray:
+    """Body-rate setpoint (FRD, rad/s) that turns attitude q towards q_sp: omega = K * 2 sign(w) vec(q^-1 q_sp)
+    (PX4's attitude P law without yaw weighting); the 'rates' output."""
+    qe = quat_multiply(quat_conjugate(q), q_sp)
+    sign = 1.0 if qe[0] >= 0.0 else -1.0
+    return 2.0 * sign * np.asarray(gain_per_s) * qe[1:]
 
 
 class Allocator:

@@ -11,7 +11,8 @@ rotational M as well.
 `SlidingModeController.update(t, state, ref)` is the duck-typed controller interface (RotorPy style). Two outputs:
 - 'torque': the full unified 6-channel law: translational u_p -> thrust + desired roll/pitch (allocation), the
   desired roll/pitch smoothed into references with derivatives, rotational u_eta -> body torques;
-- 'attitude': the translational channels only; attitude + normalized thrust for the autopilot's inner loop.
+- 'attitude': the translational channels only; attitude + normalized thrust for the autopilot's inner loop;
+- 'rates': as 'attitude' (the attitude setpoint is turned into body rates by `attitude_to_rates`).
 
 Compiled (numba, `offboard.jit.njit`): the whole tick is one call of `tick`, which composes the compiled pieces of
 the other modules (model terms, allocation, the reference filter, the auxiliary-form observer step, frames) and
@@ -56,7 +57,20 @@ OBSERVER_GIVEN = 2              # d^ computed before the tick (acceleration form
 # slots of the controller's state array
 CTRL_HAS_T_PREV = 0             # 1.0 after the first tick since reset
 CTRL_T_PREV = 1                 # time of the previous tick (s)
-CTRL_STATE_SIZE = 2
+CTRL_PREV_P = 2                 # position of the previous tick (3; m, NED), for the complementary velocity
+CTRL_PREV_V = 5                 # reported velocity of the previous tick (3; m/s, NED)
+CTRL_VEL_BIAS = 8               # complementary-velocity correction b (3; m/s): v_used = v + b
+CTRL_HAS_THRUST = 11            # 1.0 once the applied-thrust model has a value
+CTRL_THRUST_APPLIED_N = 12      # modelled applied collective thrust at this tick (N, thrust lag)
+CTRL_D_FILT = 13                # the filtered estimate fed forward (6; N, N m)
+CTRL_STATE_SIZE = 19
+
+# slots of the loop-model array (`LoopModel.params`)
+LOOP_PREDICTION_S = 0           # error prediction horizon (s); 0: off
+LOOP_THRUST_TAU_S = 1           # first-order lag of the applied thrust (s); 0: instantaneous
+LOOP_VEL_BLEND_RAD_S = 2        # complementary-velocity crossover (rad/s); 0: reported velocity
+LOOP_D_FILTER_RAD_S = 3         # low-pass of d^ before it is fed forward (rad/s); 0: unfiltered
+LOOP_N_PARAMS = 4
 
 _ZERO3 = (0.0, 0.0, 0.0)
 _ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -79,6 +93,78 @@ class SlidingModeGains:
         g[:, GAIN_BOUNDARY_LAYER], g[:, GAIN_KAPPA] = self.boundary_layer, self.kappa
         g[:, GAIN_K_LINEAR_PER_S] = self.k_linear_per_s
         return g
+
+
+class LoopModel:
+    """What the law knows of the loop it drives (see docs/control-law.md): the prediction horizon over the
+    autopilot's attitude response, the applied thrust's lag, the complementary-velocity crossover and the
+    low-pass of the estimate before it is fed forward. All zero: the paper's law as printed."""
+
+    def __init__(self, prediction_s: float = 0.0, thrust_time_constant_s: float = 0.0,
+                 velocity_blend_rad_s: float = 0.0, d_filter_rad_s: float = 0.0) -> None:
+        self.prediction_s, self.thrust_time_constant_s = float(prediction_s), float(thrust_time_constant_s)
+        self.velocity_blend_rad_s, self.d_filter_rad_s = float(velocity_blend_rad_s), float(d_filter_rad_s)
+        self.params = np.zeros(LOOP_N_PARAMS)
+        self.params[LOOP_PREDICTION_S] = self.prediction_s
+        self.params[LOOP_THRUST_TAU_S] = self.thrust_time_constant_s
+        self.params[LOOP_VEL_BLEND_RAD_S] = self.velocity_blend_rad_s
+        self.params[LOOP_D_FILTER_RAD_S] = self.d_filter_rad_s
+
+
+@njit
+def lag_step(x0: float, target: float, tau_s: float, dt_s: float) -> tuple[float, float]:
+    """First-order lag x' = (target - x) / tau held over dt_s from x0: (x at the end, mean of x over the step).
+    tau_s <= 0: x jumps to the target."""
+    if tau_s <= 0.0 or not dt_s > 0.0:
+        return target, target
+    a = math.exp(-dt_s / tau_s)
+    return target + (x0 - target) * a, target + (x0 - target) * tau_s / dt_s * (1.0 - a)
+
+
+@njit
+def complementary_velocity(loop_params: np.ndarray, ctrl_state: np.ndarray, dt_s: float, position_ned_m,
+                           velocity_ned_m_s) -> tuple[float, float, float]:
+    """The velocity the law uses: v + b, b the low-passed (crossover w) difference between the position samples'
+    rate of change and the mean reported velocity over the step. An estimator that moves its position against
+    its own velocity (GPS corrections) then shows that motion in e' too; with a consistent estimator b -> 0."""
+    v0, v1, v2 = float(velocity_ned_m_s[0]), float(velocity_ned_m_s[1]), float(velocity_ned_m_s[2])
+    w = float(loop_params[LOOP_VEL_BLEND_RAD_S])
+    if w <= 0.0:
+        return v0, v1, v2
+    p = (float(position_ned_m[0]), float(position_ned_m[1]), float(position_ned_m[2]))
+    v = (v0, v1, v2)
+    if dt_s > 0.0:
+        a = 1.0 - math.exp(-w * dt_s)
+        for i in range(3):
+            rate = (p[i] - float(ctrl_state[CTRL_PREV_P + i])) / dt_s
+            meas = rate - 0.5 * (v[i] + float(ctrl_state[CTRL_PREV_V + i]))
+            if math.isfinite(meas):
+                ctrl_state[CTRL_VEL_BIAS + i] += a * (meas - float(ctrl_state[CTRL_VEL_BIAS + i]))
+    for i in range(3):
+        ctrl_state[CTRL_PREV_P + i] = p[i]
+        ctrl_state[CTRL_PREV_V + i] = v[i]
+    return (v0 + float(ctrl_state[CTRL_VEL_BIAS]), v1 + float(ctrl_state[CTRL_VEL_BIAS + 1]),
+            v2 + float(ctrl_state[CTRL_VEL_BIAS + 2]))
+
+
+@njit
+def filtered_estimate(loop_params: np.ndarray, ctrl_state: np.ndarray, dt_s: float, d) -> tuple:
+    """d^ low-passed (first order, LOOP_D_FILTER_RAD_S) into the controller state; 0 rad/s: d^ itself."""
+    w = float(loop_params[LOOP_D_FILTER_RAD_S])
+    if w <= 0.0:
+        return d
+    a = 1.0 - math.exp(-w * dt_s) if dt_s > 0.0 else 0.0
+    for i in range(6):
+        ctrl_state[CTRL_D_FILT + i] += a * (d[i] - float(ctrl_state[CTRL_D_FILT + i]))
+    return (float(ctrl_state[CTRL_D_FILT]), float(ctrl_state[CTRL_D_FILT + 1]), float(ctrl_state[CTRL_D_FILT + 2]),
+            float(ctrl_state[CTRL_D_FILT + 3]), float(ctrl_state[CTRL_D_FILT + 4]), float(ctrl_state[CTRL_D_FILT + 5]))
+
+
+@njit
+def predicted_error(h_s: float, e: float, e_dot: float, a_applied: float, a_ref: float) -> tuple[float, float]:
+    """(e, e') h_s ahead with the applied acceleration held: e + e' h + (a - a_ref) h^2 / 2, e' + (a - a_ref) h."""
+    da = a_applied - a_ref
+    return e + e_dot * h_s + 0.5 * da * h_s * h_s, e_dot + da * h_s
 
 
 @njit
@@ -142,19 +228,23 @@ def unified_law(model_params: np.ndarray, gains: np.ndarray, use_tanh: bool, q, 
 @njit
 def tick(model_params: np.ndarray, alloc_params: np.ndarray, gains: np.ndarray, use_tanh: bool,
          torque_output: bool, filter_omega_rad_s: float, filter_state: np.ndarray, ctrl_state: np.ndarray,
-         observer_mode: int, observer_params: np.ndarray, observer_state: np.ndarray,
+         loop_params: np.ndarray, observer_mode: int, observer_params: np.ndarray, observer_state: np.ndarray,
          t_s: float, position_ned_m, velocity_ned_m_s, quaternion, rates_frd_rad_s,
          ref_position_ned_m, ref_velocity_ned_m_s, ref_acceleration_ned_m_s2,
          yaw_ref_rad: float, yaw_rate_ref_rad_s: float, yaw_acceleration_ref_rad_s2: float) -> tuple:
     """One controller tick (see `SlidingModeController.update`): state sample at t_s (s) and reference -> the
     fields of the `ControlOutput` after (t_s, output): (u, u_applied, d_hat, s, error, q_d, thrust_n,
-    thrust_normalized, attitude_sp, torque_frd_n_m, saturated). Updates filter, controller and observer state."""
+    thrust_normalized, attitude_sp, torque_frd_n_m, saturated). Updates filter, controller and observer state.
+    With the loop model (loop_params, all 0: the paper's law) the velocity is the complementary one, the applied
+    thrust lags the commanded one, d^ is low-passed before it is fed forward and the translational error is
+    predicted over the autopilot's attitude delay (docs/control-law.md)."""
     dt_s = 0.0
     if ctrl_state[CTRL_HAS_T_PREV] != 0.0:
         dt_s = max(t_s - float(ctrl_state[CTRL_T_PREV]), 0.0)
     ctrl_state[CTRL_HAS_T_PREV] = 1.0
     ctrl_state[CTRL_T_PREV] = t_s
-    q, q_dot = state_coordinates(position_ned_m, velocity_ned_m_s, quaternion, rates_frd_rad_s)
+    v_used = complementary_velocity(loop_params, ctrl_state, dt_s, position_ned_m, velocity_ned_m_s)
+    q, q_dot = state_coordinates(position_ned_m, v_used, quaternion, rates_frd_rad_s)
     if torque_output:
         terms = model_terms(model_params, q, q_dot)
     else:
@@ -164,24 +254,39 @@ def tick(model_params: np.ndarray, alloc_params: np.ndarray, gains: np.ndarray, 
         d = observer_step(observer_params, observer_state, t_s, q, q_dot, terms.momentum, terms.explained_rate)
     elif observer_mode == OBSERVER_GIVEN:
         d = observer_estimate(observer_state)
+    if observer_mode != OBSERVER_NONE:
+        d = filtered_estimate(loop_params, ctrl_state, dt_s, d)
+
+    # body z axis of the measured attitude (third column of R): the applied thrust acts along it
+    qw, qx, qy, qz = float(quaternion[0]), float(quaternion[1]), float(quaternion[2]), float(quaternion[3])
+    bz = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
+    m, weight_n = float(model_params[MODEL_MASS_KG]), float(model_params[MODEL_WEIGHT_N])
+    tau_thrust = float(loop_params[LOOP_THRUST_TAU_S])
+    thrust_now_n = float(ctrl_state[CTRL_THRUST_APPLIED_N])   # the modelled applied thrust at t_s
 
     # translational channels -> thrust force u_p (NED) -> thrust + attitude setpoint
     rp0, rp1, rp2 = float(ref_position_ned_m[0]), float(ref_position_ned_m[1]), float(ref_position_ned_m[2])
     rv0, rv1, rv2 = float(ref_velocity_ned_m_s[0]), float(ref_velocity_ned_m_s[1]), float(ref_velocity_ned_m_s[2])
     ra0, ra1, ra2 = (float(ref_acceleration_ned_m_s2[0]), float(ref_acceleration_ned_m_s2[1]),
                      float(ref_acceleration_ned_m_s2[2]))
-    m, weight_n = float(model_params[MODEL_MASS_KG]), float(model_params[MODEL_WEIGHT_N])
-    a0, s0 = channel(gains[0], use_tanh, q[0] - rp0, q_dot[0] - rv0, ra0)
-    a1, s1 = channel(gains[1], use_tanh, q[1] - rp1, q_dot[1] - rv1, ra1)
-    a2, s2 = channel(gains[2], use_tanh, q[2] - rp2, q_dot[2] - rv2, ra2)
+    e0, e1, e2 = q[0] - rp0, q[1] - rp1, q[2] - rp2
+    ed0, ed1, ed2 = q_dot[0] - rv0, q_dot[1] - rv1, q_dot[2] - rv2
+    h_s = float(loop_params[LOOP_PREDICTION_S])
+    if h_s > 0.0 and ctrl_state[CTRL_HAS_THRUST] != 0.0:
+        # the error h_s ahead: what the setpoint sent now acts on once the autopilot's attitude loop follows it
+        # (the applied acceleration: lagged thrust along the measured body axis, the estimate, gravity)
+        inv_m = 1.0 / m
+        e0, ed0 = predicted_error(h_s, e0, ed0, (-thrust_now_n * bz[0] + d[0]) * inv_m, ra0)
+        e1, ed1 = predicted_error(h_s, e1, ed1, (-thrust_now_n * bz[1] + d[1]) * inv_m, ra1)
+        e2, ed2 = predicted_error(h_s, e2, ed2, (-thrust_now_n * bz[2] + d[2] + weight_n) * inv_m, ra2)
+    a0, s0 = channel(gains[0], use_tanh, e0, ed0, ra0)
+    a1, s1 = channel(gains[1], use_tanh, e1, ed1, ra1)
+    a2, s2 = channel(gains[2], use_tanh, e2, ed2, ra2)
     u_p = (m * a0 - d[0], m * a1 - d[1], m * a2 - weight_n - d[2])
     thrust_n, r_sp, limited = thrust_and_attitude_rows(alloc_params, u_p[0], u_p[1], u_p[2], yaw_ref_rad)
     roll_sp = math.atan2(r_sp[7], r_sp[8])
     pitch_sp = math.asin(max(-1.0, min(1.0, -r_sp[6])))
     roll_d, pitch_d = roll_sp, pitch_sp            # the roll/pitch reference tracked (filtered in torque output)
-    # body z axis of the measured attitude (third column of R): the applied thrust acts along it
-    qw, qx, qy, qz = float(quaternion[0]), float(quaternion[1]), float(quaternion[2]), float(quaternion[3])
-    bz = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
     torque = _ZERO3
     u_eta = s_eta = u_eta_applied = _ZERO3
 
@@ -204,7 +309,15 @@ def tick(model_params: np.ndarray, alloc_params: np.ndarray, gains: np.ndarray, 
         limited = limited or limited_t
         u_eta_applied = wt_mul(cr, sr, cp, sp, torque[0], torque[1], torque[2])
 
-    u_applied = (-thrust_n * bz[0], -thrust_n * bz[1], -thrust_n * bz[2],
+    # the thrust applied from now to the next sample (first-order lag toward the command; the step assumed as
+    # long as the last one), along the measured body axis: what the observer is fed
+    if ctrl_state[CTRL_HAS_THRUST] == 0.0 or not math.isfinite(thrust_now_n):
+        thrust_now_n = thrust_n
+    thrust_next_n, thrust_mean_n = lag_step(thrust_now_n, thrust_n, tau_thrust, dt_s)
+    if math.isfinite(thrust_n):
+        ctrl_state[CTRL_HAS_THRUST] = 1.0
+        ctrl_state[CTRL_THRUST_APPLIED_N] = thrust_next_n
+    u_applied = (-thrust_mean_n * bz[0], -thrust_mean_n * bz[1], -thrust_mean_n * bz[2],
                  u_eta_applied[0], u_eta_applied[1], u_eta_applied[2])
     if observer_mode != OBSERVER_NONE:
         observer_record(observer_state, u_applied)
@@ -231,8 +344,8 @@ class SlidingModeController:
 
     def __init__(self, model: UnifiedModel, gains: SlidingModeGains, allocator: Allocator,
                  observer: DisturbanceObserver | None, switching_mode: str, output: str = "torque",
-                 attitude_filter_rad_s: float = 30.0) -> None:
-        if output not in ("torque", "attitude"):
+                 attitude_filter_rad_s: float = 30.0, loop: LoopModel | None = None) -> None:
+        if output not in ("torque", "attitude", "rates"):
             raise ValueError(f"unknown output {output!r}")
         if switching_mode not in ("sat", "tanh"):
             raise ValueError(f"unknown switching mode {switching_mode!r}")
@@ -240,6 +353,7 @@ class SlidingModeController:
         self._observer = observer
         self.switching_mode = switching_mode
         self.output = output
+        self.loop = loop if loop is not None else LoopModel()
         self.attitude_filter = SecondOrderReferenceFilter(attitude_filter_rad_s, 2)
         self._state = np.zeros(CTRL_STATE_SIZE)
         if observer is None:
@@ -257,7 +371,8 @@ class SlidingModeController:
     def _kernel_args(self, filter_state: np.ndarray, ctrl_state: np.ndarray, observer_state: np.ndarray) -> tuple:
         """The leading arguments of `tick` (parameters and the state arrays it updates)."""
         return (self.model.params, self.allocator.params, self._gain_array, self.switching_mode == "tanh",
-                self.output == "torque", self.attitude_filter.omega, filter_state, ctrl_state, self._observer_mode,
+                self.output == "torque", self.attitude_filter.omega, filter_state, ctrl_state, self.loop.params,
+                self._observer_mode,
                 self._observer_params, observer_state)
 
     def _warm_up(self, observer_state: np.ndarray) -> None:
@@ -322,4 +437,4 @@ class SlidingModeController:
         return ControlOutput(t_s, self.output, *out)
 
 
-__all__ = ["SlidingModeController", "SlidingModeGains", "generalized_coordinates", "wrap_angle_error"]
+__all__ = ["LoopModel", "SlidingModeController", "SlidingModeGains", "generalized_coordinates", "wrap_angle_error"]

@@ -21,7 +21,7 @@ import numpy as np
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..frames import quat_conjugate, quat_multiply
+from ..control.allocation import attitude_to_rates  # noqa: F401  (the 'rates' encoding; re-exported)
 
 # SET_ATTITUDE_TARGET type_mask bits (ATTITUDE_TARGET_TYPEMASK)
 IGNORE_BODY_RATES = 1 | 2 | 4
@@ -203,14 +203,6 @@ def restamp(setpoint, time_boot_ms: int) -> None:
         setpoint.time_usec = int(time_boot_ms) * 1000
     else:
         setpoint.time_boot_ms = int(time_boot_ms) & 0xFFFFFFFF
-
-
-def attitude_to_rates(q: np.ndarray, q_sp: np.ndarray, gain_per_s: np.ndarray) -> np.ndarray:
-    """Body-rate setpoint (FRD, rad/s) that turns attitude q towards q_sp: omega = K * 2 sign(w) vec(q^-1 q_sp)
-    (PX4's attitude P law without yaw weighting); used by the 'rates' output."""
-    qe = quat_multiply(quat_conjugate(q), q_sp)
-    sign = 1.0 if qe[0] >= 0.0 else -1.0
-    return 2.0 * sign * np.asarray(gain_per_s) * qe[1:]
 
 
 def hover_thrust_param(autopilot: Autopilot) -> str:
