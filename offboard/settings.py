@@ -196,6 +196,9 @@ class TrajectorySettings:
     leg_speed_m_s: float = spec("m/s", "mean speed along each waypoint leg (min-jerk timing)", 1.0,
                                 min=0.01, max=30.0)
     hold_s: float = spec("s", "hold at each waypoint", 0.0, min=0.0, max=3600.0)
+    entry_s: float = spec("s", "smooth entry (spiral, helix, lemniscate): the reference starts at rest and reaches "
+                          "the path's pace after entry_s (minimum-jerk time warp); 0: starts at full pace", 0.0,
+                          min=0.0, max=60.0)
 
 
 # --- disturbance ------------------------------------------------------------------------------------------------

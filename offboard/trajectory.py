@@ -135,6 +135,41 @@ def min_jerk(tau: float) -> tuple[float, float, float]:
     return (10 * t3 - 15 * t3 * tau + 6 * t3 * t2, 30 * t2 - 60 * t3 + 30 * t2 * t2, 60 * tau - 180 * t2 + 120 * t3)
 
 
+class Entry:
+    """A smooth entry into a moving reference: the path's own time sigma(t) starts at rest and reaches the path's
+    pace after entry_s, sigma' = s(t / T) with s the minimum-jerk blend (so sigma = T (5/2 tau^4 - 3 tau^5 +
+    tau^6), tau = t / T, and sigma = t - T / 2 after T). Position, velocity, acceleration (and yaw) are the path's
+    at sigma, chained: v = P' sigma', a = P'' sigma'^2 + P' sigma''. At t = 0 the reference is at the path's start
+    at rest with zero acceleration (and zero jerk), so a vehicle hovering there starts without an error step."""
+
+    def __init__(self, path, entry_s: float) -> None:
+        self.path, self.entry_s = path, float(entry_s)
+        self.duration_s = path.duration_s
+
+    def sample(self, t_s: float) -> Reference:
+        return reference(self.sample_tuple(t_s))
+
+    def time_warp(self, t_s: float) -> tuple[float, float, float]:
+        """(sigma, sigma', sigma'') at t_s."""
+        big_t = self.entry_s
+        if t_s >= big_t:
+            return t_s - 0.5 * big_t, 1.0, 0.0
+        tau = max(t_s, 0.0) / big_t
+        t4 = tau ** 4
+        sd, sdd, _ = min_jerk(tau)
+        return big_t * (2.5 * t4 - 3.0 * t4 * tau + t4 * tau * tau), sd, sdd / big_t
+
+    def sample_tuple(self, t_s: float) -> Sample:
+        sig, sd, sdd = self.time_warp(t_s)
+        p, v, a, yaw, yaw_rate, yaw_acc = self.path.sample_tuple(sig)
+        if sd == 1.0 and sdd == 0.0:
+            return p, v, a, yaw, yaw_rate, yaw_acc
+        sd2 = sd * sd
+        return (p, (v[0] * sd, v[1] * sd, v[2] * sd),
+                (a[0] * sd2 + v[0] * sdd, a[1] * sd2 + v[1] * sdd, a[2] * sd2 + v[2] * sdd),
+                yaw, yaw_rate * sd, yaw_acc * sd2 + yaw_rate * sdd)
+
+
 class Waypoints:
     """Straight legs between waypoints (NED), each timed by a minimum-jerk profile (rest to rest), with an
     optional hold at each waypoint. Leg duration = leg length / mean speed."""
@@ -181,11 +216,14 @@ class Waypoints:
 def from_settings(ts, duration_s: float | None = None) -> Trajectory:
     """Build the trajectory an `offboard.settings.TrajectorySettings` describes."""
     yaw = _Yaw(ts.yaw_mode, ts.yaw_rad, ts.yaw_amplitude_rad, ts.omega_rad_s)
-    if ts.type in ("spiral", "helix"):
-        return Spiral(ts.center_ned_m, ts.radius_m, ts.omega_rad_s, ts.altitude_m, ts.climb_rate_m_s,
-                      ts.radius_rate_m_s if ts.type == "spiral" else 0.0, yaw, duration_s)
-    if ts.type == "lemniscate":
-        return Lemniscate(ts.center_ned_m, ts.radius_m, ts.omega_rad_s, ts.altitude_m, yaw, duration_s)
+    path: Trajectory
+    if ts.type in ("spiral", "helix", "lemniscate"):
+        if ts.type == "lemniscate":
+            path = Lemniscate(ts.center_ned_m, ts.radius_m, ts.omega_rad_s, ts.altitude_m, yaw, duration_s)
+        else:
+            path = Spiral(ts.center_ned_m, ts.radius_m, ts.omega_rad_s, ts.altitude_m, ts.climb_rate_m_s,
+                          ts.radius_rate_m_s if ts.type == "spiral" else 0.0, yaw, duration_s)
+        return Entry(path, ts.entry_s) if ts.entry_s > 0.0 else path
     if ts.type == "hover":
         return Hover((ts.center_ned_m[0], ts.center_ned_m[1], -ts.altitude_m), ts.yaw_rad, duration_s)
     if ts.type == "waypoints":

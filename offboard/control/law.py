@@ -63,7 +63,10 @@ CTRL_VEL_BIAS = 8               # complementary-velocity correction b (3; m/s): 
 CTRL_HAS_THRUST = 11            # 1.0 once the applied-thrust model has a value
 CTRL_THRUST_APPLIED_N = 12      # modelled applied collective thrust at this tick (N, thrust lag)
 CTRL_D_FILT = 13                # the filtered estimate fed forward (6; N, N m)
-CTRL_STATE_SIZE = 19
+CTRL_HAS_REF_ACC = 19           # 1.0 once a reference acceleration was seen
+CTRL_PREV_REF_ACC = 20          # the previous tick's reference acceleration (3; m/s^2, NED): the reference jerk
+CTRL_STATE_SIZE = 23
+JERK_MAX_M_S3 = 20.0            # bound of the finite-difference reference jerk (a phase change steps the acceleration)
 
 # slots of the loop-model array (`LoopModel.params`)
 LOOP_PREDICTION_S = 0           # error prediction horizon (s); 0: off
@@ -161,10 +164,26 @@ def filtered_estimate(loop_params: np.ndarray, ctrl_state: np.ndarray, dt_s: flo
 
 
 @njit
-def predicted_error(h_s: float, e: float, e_dot: float, a_applied: float, a_ref: float) -> tuple[float, float]:
-    """(e, e') h_s ahead with the applied acceleration held: e + e' h + (a - a_ref) h^2 / 2, e' + (a - a_ref) h."""
+def predicted_error(h_s: float, e: float, e_dot: float, a_applied: float, a_ref: float, jerk_ref: float
+                    ) -> tuple[float, float, float]:
+    """(e, e', q_d'') h_s ahead: the vehicle with its applied acceleration held, the reference with its jerk held:
+    e + e' h + (a - a_ref) h^2 / 2 - j h^3 / 6, e' + (a - a_ref) h - j h^2 / 2, a_ref + j h."""
     da = a_applied - a_ref
-    return e + e_dot * h_s + 0.5 * da * h_s * h_s, e_dot + da * h_s
+    h2 = h_s * h_s
+    return (e + e_dot * h_s + 0.5 * da * h2 - jerk_ref * h2 * h_s / 6.0, e_dot + da * h_s - 0.5 * jerk_ref * h2,
+            a_ref + jerk_ref * h_s)
+
+
+@njit
+def reference_jerk(ctrl_state: np.ndarray, dt_s: float, i: int, a_ref: float) -> float:
+    """The reference's jerk on axis i from its acceleration's change since the last tick (bounded by
+    JERK_MAX_M_S3); stores a_ref."""
+    j = 0.0
+    if ctrl_state[CTRL_HAS_REF_ACC] != 0.0 and dt_s > 0.0:
+        j = (a_ref - float(ctrl_state[CTRL_PREV_REF_ACC + i])) / dt_s
+        j = -JERK_MAX_M_S3 if j < -JERK_MAX_M_S3 else JERK_MAX_M_S3 if j > JERK_MAX_M_S3 else j
+    ctrl_state[CTRL_PREV_REF_ACC + i] = a_ref
+    return j
 
 
 @njit
@@ -272,16 +291,23 @@ def tick(model_params: np.ndarray, alloc_params: np.ndarray, gains: np.ndarray, 
     e0, e1, e2 = q[0] - rp0, q[1] - rp1, q[2] - rp2
     ed0, ed1, ed2 = q_dot[0] - rv0, q_dot[1] - rv1, q_dot[2] - rv2
     h_s = float(loop_params[LOOP_PREDICTION_S])
-    if h_s > 0.0 and ctrl_state[CTRL_HAS_THRUST] != 0.0:
-        # the error h_s ahead: what the setpoint sent now acts on once the autopilot's attitude loop follows it
-        # (the applied acceleration: lagged thrust along the measured body axis, the estimate, gravity)
-        inv_m = 1.0 / m
-        e0, ed0 = predicted_error(h_s, e0, ed0, (-thrust_now_n * bz[0] + d[0]) * inv_m, ra0)
-        e1, ed1 = predicted_error(h_s, e1, ed1, (-thrust_now_n * bz[1] + d[1]) * inv_m, ra1)
-        e2, ed2 = predicted_error(h_s, e2, ed2, (-thrust_now_n * bz[2] + d[2] + weight_n) * inv_m, ra2)
-    a0, s0 = channel(gains[0], use_tanh, e0, ed0, ra0)
-    a1, s1 = channel(gains[1], use_tanh, e1, ed1, ra1)
-    a2, s2 = channel(gains[2], use_tanh, e2, ed2, ra2)
+    ff0, ff1, ff2 = ra0, ra1, ra2
+    if h_s > 0.0:
+        j0 = reference_jerk(ctrl_state, dt_s, 0, ra0)
+        j1 = reference_jerk(ctrl_state, dt_s, 1, ra1)
+        j2 = reference_jerk(ctrl_state, dt_s, 2, ra2)
+        had_ref = ctrl_state[CTRL_HAS_REF_ACC] != 0.0
+        ctrl_state[CTRL_HAS_REF_ACC] = 1.0
+        if had_ref and ctrl_state[CTRL_HAS_THRUST] != 0.0:
+            # the error h_s ahead: what the setpoint sent now acts on once the autopilot's attitude loop follows
+            # it (the applied acceleration: lagged thrust along the measured body axis, the estimate, gravity)
+            inv_m = 1.0 / m
+            e0, ed0, ff0 = predicted_error(h_s, e0, ed0, (-thrust_now_n * bz[0] + d[0]) * inv_m, ra0, j0)
+            e1, ed1, ff1 = predicted_error(h_s, e1, ed1, (-thrust_now_n * bz[1] + d[1]) * inv_m, ra1, j1)
+            e2, ed2, ff2 = predicted_error(h_s, e2, ed2, (-thrust_now_n * bz[2] + d[2] + weight_n) * inv_m, ra2, j2)
+    a0, s0 = channel(gains[0], use_tanh, e0, ed0, ff0)
+    a1, s1 = channel(gains[1], use_tanh, e1, ed1, ff1)
+    a2, s2 = channel(gains[2], use_tanh, e2, ed2, ff2)
     u_p = (m * a0 - d[0], m * a1 - d[1], m * a2 - weight_n - d[2])
     thrust_n, r_sp, limited = thrust_and_attitude_rows(alloc_params, u_p[0], u_p[1], u_p[2], yaw_ref_rad)
     roll_sp = math.atan2(r_sp[7], r_sp[8])
