@@ -49,9 +49,8 @@ def build_controller(vehicle: VehicleSettings, ctrl: ControllerSettings, law: st
         channels = (0, 1, 2, 3, 4, 5) if output == "torque" else (0, 1, 2)
         observer = DisturbanceObserver(model, ob.gain_per_s, ob.d_max, ob.form, channels)
     lp = ctrl.loop
-    torque = output == "torque"     # the loop model is of the autopilot's attitude loop: not in torque output
-    loop = LoopModel(0.0 if torque else lp.prediction_s, 0.0 if torque else lp.thrust_time_constant_s,
-                     lp.velocity_blend_rad_s, ctrl.observer.output_filter_rad_s)
+    loop = LoopModel(lp.prediction_s, lp.thrust_time_constant_s, lp.velocity_blend_rad_s,
+                     ctrl.observer.output_filter_rad_s)
     return SlidingModeController(model, gains, allocator, observer, "tanh" if law == "smc_do" else "sat",
                                  output, al.attitude_filter_rad_s, loop)
 

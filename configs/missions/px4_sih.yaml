@@ -19,6 +19,7 @@ trajectory:
   climb_rate_m_s: 0.1
   yaw_mode: oscillate
   yaw_amplitude_rad: 0.5
+  entry_s: 2.0                       # smooth entry from the hover (min-jerk time warp)
 safety:
   geofence_radius_m: 10.0
   geofence_max_altitude_m: 10.0

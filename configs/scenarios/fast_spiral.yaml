@@ -1,7 +1,7 @@
 # Fast spiral: radius 3 m at 1.26 rad/s (3.8 m/s), entered smoothly from the hover in 3 s.
 # Run: offboard sim configs/scenarios/fast_spiral.yaml --controller smc,smc_do [--output torque|rates]
 vehicle: ../vehicles/x500.yaml
-controller: ../controllers/paper_smc.yaml
+controller: ../controllers/x500_loop.yaml
 duration_s: 20.0
 dt_s: 0.01
 physics_dt_s: 0.001

@@ -1,7 +1,7 @@
 # Model and hover-thrust mismatch: the controller believes 20 % less mass and inertia and a hover thrust 10 % too
 # high, on the paper spiral. Run: offboard sim configs/scenarios/mismatch.yaml --controller smc,smc_do
 vehicle: ../vehicles/x500.yaml
-controller: ../controllers/paper_smc.yaml
+controller: ../controllers/x500_loop.yaml
 duration_s: 20.0
 dt_s: 0.01
 physics_dt_s: 0.001
@@ -16,7 +16,7 @@ trajectory:
   climb_rate_m_s: 0.1
   yaw_mode: oscillate
   yaw_amplitude_rad: 0.5
-  entry_s: 0.0
+  entry_s: 2.0
 mismatch:
   mass_scale: 0.8
   inertia_scale: 0.8
