@@ -6,7 +6,7 @@ and the log; the pure logic it feeds (state assembly and checks, limits, the pla
 flight_core.py.
 
 The control tick runs inside the datagram callback of the LOCAL_POSITION_NED message that completes a state
-sample: controller -> setpoint -> sendto with no task switch in between (state received -> setpoint sent is the
+sample (mission `tick_on: attitude`: of each ATTITUDE_QUATERNION, the last position carried to it): controller -> setpoint -> sendto with no task switch in between (state received -> setpoint sent is the
 loop's latency). Commands queued by the mission coroutine are sent just before the tick's setpoint, so against a
 lockstep mock they act at the sample they follow (see mock_autopilot/clock.py).
 
@@ -127,6 +127,7 @@ class FlightRunner:
         self.link = MavlinkLink(self.endpoint, self._on_message, signing=signing, on_values=self._on_sample_values,
                                 values_ids=frozenset((_AQ, _LPN)), reads=_READ | {_HB})
         self.assembler = StateAssembler(self.ms.state_check.quaternion_tolerance)
+        self._tick_on_attitude = self.ms.tick_on == "attitude"
         self.check = StateCheck(self.ms.state_check)
         self._last_sample_t: Optional[float] = None    # autopilot time of the newest sample seen
         self._answer = None                            # the message that answered it
@@ -184,15 +185,23 @@ class FlightRunner:
             self._early = self._early[-3:] + [values]
             return
         mid, _, _, v = values
-        if mid == _LPN:
+        if self._tick_on_attitude:                 # tick on each attitude sample, position carried to it
+            if mid == _LPN:
+                self.assembler.store_position(v[_LPN_T], v[_LPN_P:_LPN_P + 3], v[_LPN_V:_LPN_V + 3])
+                return
+            t_ms = v[_AQ_T]
+            self.assembler.attitude(t_ms, v[_AQ_Q:_AQ_Q + 4], v[_AQ_W:_AQ_W + 3])
+            st = self.assembler.at_attitude()
+        elif mid == _LPN:
             t_ms = v[_LPN_T]
             st = self.assembler.position(t_ms, v[_LPN_P:_LPN_P + 3], v[_LPN_V:_LPN_V + 3])
-            if st is not None:
-                self._on_state(st, t_rx_ns)
-            elif self.assembler.reason is not None:
-                self._on_bad_sample(t_ms * 1e-3, self.assembler.reason)
         else:
             self.assembler.attitude(v[_AQ_T], v[_AQ_Q:_AQ_Q + 4], v[_AQ_W:_AQ_W + 3])
+            return
+        if st is not None:
+            self._on_state(st, t_rx_ns)
+        elif self.assembler.reason is not None:
+            self._on_bad_sample(t_ms * 1e-3, self.assembler.reason)
 
     def _on_message(self, m, t_rx_ns: int) -> None:
         mid = m._header.msgId

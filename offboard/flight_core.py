@@ -50,6 +50,7 @@ class StateAssembler:
         self._t_att_ms = -1
         self._att_bad: Optional[str] = None
         self._tol = quaternion_tolerance
+        self._pos: Optional[tuple] = None          # (time_boot_ms, position, velocity) kept by store_position
         self.reason: Optional[str] = None
 
     def attitude(self, time_boot_ms: int, q: tuple, rates_frd: tuple) -> None:
@@ -100,6 +101,35 @@ class StateAssembler:
             q = (qn[0] / n, qn[1] / n, qn[2] / n, qn[3] / n)
         return VehicleState(time_boot_ms * 1e-3, np.array(pos_ned, dtype=float), np.array(vel_ned, dtype=float),
                             np.array(q), np.array(self._rates))
+
+
+    def store_position(self, time_boot_ms: int, pos_ned: tuple, vel_ned: tuple) -> None:
+        """Keep a LOCAL_POSITION_NED for the attitude samples that follow (`at_attitude`)."""
+        self._pos = (int(time_boot_ms), tuple(pos_ned), tuple(vel_ned))
+
+    def at_attitude(self) -> Optional[VehicleState]:
+        """A state sample at the last attitude sample's time, the last position carried to it with its velocity
+        (p + v dt): the tick on each attitude sample, where the autopilot streams attitude faster than position.
+        None (see `reason`) as `position`."""
+        self.reason = None
+        pos = self._pos
+        t_att = self._t_att_ms
+        if pos is None or t_att < 0:
+            return None
+        t_ms, (x, y, z), (vx, vy, vz) = pos
+        if abs(t_att - t_ms) > _ATTITUDE_MATCH_MS:
+            return None
+        if self._att_bad is not None:
+            self.reason = self._att_bad
+            return None
+        if self._q is None:
+            return None
+        if not math.isfinite(x + y + z + vx + vy + vz):
+            self.reason = "non-finite position or velocity"
+            return None
+        dt = (t_att - t_ms) * 1e-3
+        return VehicleState(t_att * 1e-3, np.array((x + vx * dt, y + vy * dt, z + vz * dt)),
+                            np.array((vx, vy, vz), dtype=float), np.array(self._q), np.array(self._rates))
 
 
 class StateCheck:

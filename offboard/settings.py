@@ -431,6 +431,10 @@ class MissionSettings:
         "", "attitude: quaternion + thrust (PX4/ArduPilot); rates: body rates + thrust; torque: the unified law's "
         "torques (mock only)", "attitude")
     loop_rate_hz: float = spec("Hz", "control rate = requested state-sample rate", 100.0, min=5.0, max=1000.0)
+    tick_on: Literal["position", "attitude"] = spec(
+        "", "position: one tick per LOCAL_POSITION_NED (with the attitude of its time); attitude: one tick per "
+        "ATTITUDE_QUATERNION, the last position carried to its time with the velocity (an autopilot that streams "
+        "attitude faster than position: PX4 SIH 250 vs 125 Hz)", "position")
     connect: str = spec("", "connection URL: udpin://HOST:PORT, udpout://HOST:PORT, serial:///dev/DEV:BAUD",
                         "udpin://0.0.0.0:14540")
     autopilot: Literal["auto", "px4", "ardupilot"] = spec("", "expected autopilot (auto: from its HEARTBEAT)",

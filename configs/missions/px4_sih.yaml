@@ -5,6 +5,7 @@ controller: ../controllers/px4_sih.yaml
 law: smc_do
 output: attitude
 loop_rate_hz: 250
+tick_on: attitude                   # PX4 SIH streams ATTITUDE_QUATERNION at ~245 Hz, LOCAL_POSITION_NED at 125 Hz
 duration_s: 30.0
 connect: udpin://0.0.0.0:14540
 autopilot: px4

@@ -356,3 +356,20 @@ def test_link_counts_bad_and_foreign_packets():
     st = link.stats
     assert len(got) == 2 and st.rx_messages == 2 and st.rx_foreign == 1
     assert st.rx_bad >= 3 and st.rx_datagrams == 6
+
+
+def test_state_at_each_attitude_sample_carries_the_position_with_its_velocity():
+    """tick_on: attitude: the state sample is at the attitude's time, the last position moved on by v dt."""
+    from offboard.flight_core import StateAssembler
+    sa = StateAssembler()
+    sa.attitude(1000, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert sa.at_attitude() is None                                    # no position yet
+    sa.store_position(1000, (1.0, 2.0, -3.0), (0.5, -1.0, 0.2))
+    sa.attitude(1004, (1.0, 0.0, 0.0, 0.0), (0.1, 0.0, 0.0))
+    st = sa.at_attitude()
+    assert st.t_s == 1.004 and np.allclose(st.position_ned_m, [1.002, 1.996, -2.9992])
+    assert np.allclose(st.velocity_ned_m_s, [0.5, -1.0, 0.2]) and np.allclose(st.rates_frd_rad_s, [0.1, 0, 0])
+    sa.attitude(1100, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))            # position 100 ms old: incomplete
+    assert sa.at_attitude() is None and sa.reason is None
+    sa.store_position(1100, (math.nan, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert sa.at_attitude() is None and sa.reason == "non-finite position or velocity"
