@@ -7,7 +7,7 @@ import pytest
 
 @pytest.mark.parametrize("args", [[], ["sim"], ["sweep", "x", "--bogus"], ["nosuch"],
                                   ["sim", "configs/scenarios/paper_spiral.yaml", "--controller", "pid"],
-                                  ["sim", "configs/scenarios/paper_spiral.yaml", "--output", "rates"]])
+                                  ["sim", "configs/scenarios/paper_spiral.yaml", "--output", "velocity"]])
 def test_usage_errors_are_one_line(args):
     p = subprocess.run([sys.executable, "-m", "offboard", *args], capture_output=True, text=True, timeout=60)
     assert p.returncode == 2, (p.returncode, p.stderr)
