@@ -20,7 +20,7 @@ from typing import Sequence
 
 import numpy as np
 
-from offboard.frames import GRAVITY_M_S2, rotation_to_quat_tuple
+from offboard.frames import GRAVITY_M_S2, quat_multiply_tuple, rotation_to_quat_tuple
 from offboard.jit import njit
 from offboard.settings import InnerLoopSettings, PositionLoopSettings, VehicleSettings
 
@@ -31,16 +31,6 @@ _ZERO: Vec3f = (0.0, 0.0, 0.0)
 
 
 # --- small quaternion helpers on tuples ---------------------------------------------------------------------------
-
-@njit
-def _qmul(a: Quat, b: Quat) -> Quat:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
-
 
 @njit
 def _qinv(q: Quat) -> Quat:
@@ -104,16 +94,16 @@ def attitude_control(p: np.ndarray, q: Quat, q_sp: Quat, yaw_rate_ff_rad_s: floa
     if abs(qd_red[1]) > 1.0 - 1e-5 or abs(qd_red[2]) > 1.0 - 1e-5:
         qd_red = qd   # thrust axes opposite: full attitude control gives no yaw input anyway
     else:
-        qd_red = _qmul(qd_red, q)
+        qd_red = quat_multiply_tuple(qd_red, q)
     # qd = qd_red * qd_dyaw: scale the remaining yaw rotation by the yaw weight
-    dyaw = _qmul(_qinv(qd_red), qd)
+    dyaw = quat_multiply_tuple(_qinv(qd_red), qd)
     if dyaw[0] < 0.0:
         dyaw = (-dyaw[0], -dyaw[1], -dyaw[2], -dyaw[3])
     dw = _clip(dyaw[0], -1.0, 1.0)
     dz = _clip(dyaw[3], -1.0, 1.0)
     yaw_weight = p[ATT_P_YAW_WEIGHT]
-    qd = _qmul(qd_red, (math.cos(yaw_weight * math.acos(dw)), 0.0, 0.0, math.sin(yaw_weight * math.asin(dz))))
-    qe = _qmul(_qinv(q), qd)
+    qd = quat_multiply_tuple(qd_red, (math.cos(yaw_weight * math.acos(dw)), 0.0, 0.0, math.sin(yaw_weight * math.asin(dz))))
+    qe = quat_multiply_tuple(_qinv(q), qd)
     sgn = 2.0 if qe[0] >= 0.0 else -2.0
     rx = sgn * qe[1] * p[ATT_P_GAIN]
     ry = sgn * qe[2] * p[ATT_P_GAIN + 1]

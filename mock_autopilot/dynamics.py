@@ -22,7 +22,7 @@ from typing import Sequence
 
 import numpy as np
 
-from offboard.frames import GRAVITY_M_S2, euler_to_quat
+from offboard.frames import GRAVITY_M_S2, euler_to_quat, quat_multiply_tuple
 from offboard.jit import njit
 from offboard.settings import VehicleSettings
 
@@ -192,10 +192,7 @@ def rigid_body_step(p: np.ndarray, x: np.ndarray, dt_s: float, motor_cmd: Vec4f,
         s = 1.0 - half * half / 6.0
         ew = 1.0 - 0.5 * half * half
     ex, ey, ez = hx * s, hy * s, hz * s
-    nqw = qw * ew - qx * ex - qy * ey - qz * ez
-    nqx = qw * ex + qx * ew + qy * ez - qz * ey
-    nqy = qw * ey - qx * ez + qy * ew + qz * ex
-    nqz = qw * ez + qx * ey - qy * ex + qz * ew
+    nqw, nqx, nqy, nqz = quat_multiply_tuple((qw, qx, qy, qz), (ew, ex, ey, ez))
     n = 1.0 / math.sqrt(nqw * nqw + nqx * nqx + nqy * nqy + nqz * nqz)
     x[X_QUAT], x[X_QUAT + 1], x[X_QUAT + 2], x[X_QUAT + 3] = nqw * n, nqx * n, nqy * n, nqz * n
 

@@ -24,7 +24,6 @@ import asyncio
 import math
 import signal
 import time
-from array import array
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
@@ -36,7 +35,8 @@ from .control.types import VehicleState
 from .flight_core import (DONE, EXIT_FAILED, EXIT_HANDOVER, EXIT_OK, EXIT_SIGINT, EXIT_SIGTERM, FLYING, HANDOVER,
                           LAND, LANDED_ON_GROUND, PRESTREAM, STREAMING, TAKEOFF, TRACK, FlightCore, FlightPlan,
                           LatencyEstimator, StateAssembler, StateCheck, TickResult)
-from .flightlog import NUMERIC_COLUMNS, TRACK_COLUMNS, FlightLog, tick_values, warm_up
+from .flightlog import (NUMERIC_COLUMNS, T_D_HAT, T_D_TRUE, T_POS, T_REF, T_T, T_YAW, T_YAW_REF, TRACK_COLUMNS,
+                        FlightLog, tick_scalars, tick_values, warm_up)
 from .frames import quat_to_euler, quat_to_euler_tuple
 from .link.autopilots import Autopilot, ArduPilot, AP_GUIDED, AP_GUIDED_NOGPS, GUID_OPTIONS_THRUST_BIT, \
     detect, result_name
@@ -104,8 +104,9 @@ class _Track:
         if controller != "smc_do":
             ch = ()
         r = self.rows[:self.n]
-        return Series(controller, output, r[:, 0].copy(), r[:, 1:4].copy(), r[:, 4:7].copy(), r[:, 7].copy(),
-                      r[:, 8].copy(), r[:, 9:15].copy(), r[:, 15:21].copy(), ch)
+        return Series(controller, output, r[:, T_T].copy(), r[:, T_POS:T_POS + 3].copy(),
+                      r[:, T_REF:T_REF + 3].copy(), r[:, T_YAW].copy(), r[:, T_YAW_REF].copy(),
+                      r[:, T_D_TRUE:T_D_TRUE + 6].copy(), r[:, T_D_HAT:T_D_HAT + 6].copy(), ch)
 
 
 class FlightRunner:
@@ -430,11 +431,13 @@ class FlightRunner:
             return
         ls = self.link.stats
         t_s = st.t_s
-        scalars = array("d", (
-            time.monotonic() - self.t0_wall, t_s, round(t_s * 1000), core.t_track if phase == TRACK else NAN,
-            NAN if ref is None else ref.yaw_rad, *(_NAN6 if out is None else out.u_tuple),
-            *(_NAN6 if out is None else out.d_hat_tuple), *self._dist_f, *self._dist_t, *(res.setpoint or _NAN11),
-            ls.rx_messages, ls.rx_bad, ls.rx_foreign, ls.rx_rejected, ls.tx_messages, ls.tx_errors, self.bad_samples))
+        scalars = tick_scalars(
+            wall_s=time.monotonic() - self.t0_wall, t_s=t_s, t_track_s=core.t_track if phase == TRACK else NAN,
+            ref_yaw_rad=NAN if ref is None else ref.yaw_rad, u=_NAN6 if out is None else out.u_tuple,
+            d_hat=_NAN6 if out is None else out.d_hat_tuple, dist_force_ned_n=self._dist_f,
+            dist_torque_frd_n_m=self._dist_t, setpoint=res.setpoint or _NAN11,
+            link=(ls.rx_messages, ls.rx_bad, ls.rx_foreign, ls.rx_rejected, ls.tx_messages, ls.tx_errors),
+            bad_samples=self.bad_samples)
         state = (st.position_ned_m, st.velocity_ned_m_s, st.quaternion, st.rates_frd_rad_s)
         refs = _NO_REFERENCE if ref is None else (ref.position_ned_m, ref.velocity_ned_m_s)
         if log is None:

@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from .control.law import SlidingModeController
 from .control.types import ControlOutput, Reference, VehicleState
-from .frames import euler_to_quat, quat_to_euler_tuple
+from .frames import euler_to_quat, quat_multiply_tuple, quat_to_euler_tuple, wrap_pi
 from .jit import njit
 from .link.autopilots import Autopilot, attitude_to_rates, restamp
 from .settings import Mission
@@ -93,10 +93,7 @@ class StateAssembler:
             dt = (t_ms - t_att) * 1e-3
             p, qr, r = self._rates
             h = 0.5 * dt
-            bw, bx, by, bz = 1.0, p * h, qr * h, r * h
-            w0, x0, y0, z0 = q
-            qn = (w0 * bw - x0 * bx - y0 * by - z0 * bz, w0 * bx + x0 * bw + y0 * bz - z0 * by,
-                  w0 * by - x0 * bz + y0 * bw + z0 * bx, w0 * bz + x0 * by - y0 * bx + z0 * bw)
+            qn = quat_multiply_tuple(q, (1.0, p * h, qr * h, r * h))
             n = math.sqrt(qn[0] * qn[0] + qn[1] * qn[1] + qn[2] * qn[2] + qn[3] * qn[3])
             q = (qn[0] / n, qn[1] / n, qn[2] / n, qn[3] / n)
         return VehicleState(time_boot_ms * 1e-3, np.array(pos_ned, dtype=float), np.array(vel_ned, dtype=float),
@@ -344,7 +341,7 @@ class FlightPlan:
         self._across = Waypoints([p1, p2], leg_speed(p1, p2, ts.transit_speed_m_s, a), 0.0, start.yaw_rad)
         self._t_up = self._up.duration_s
         self._yaw0, self._yaw1 = yaw_rad, start.yaw_rad
-        self._dyaw = math.atan2(math.sin(self._yaw1 - self._yaw0), math.cos(self._yaw1 - self._yaw0))
+        self._dyaw = wrap_pi(self._yaw1 - self._yaw0)
         self.takeoff_s = self._t_up + self._across.duration_s + ts.settle_s
         self.version += 1
 

@@ -25,7 +25,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from .frames import quat_to_euler_tuple
+from .frames import quat_to_euler_tuple, wrap_pi
 from .jit import COMPILED, njit
 
 NAN = float("nan")
@@ -162,26 +162,64 @@ def _fmt(v) -> str:
     return str(v)
 
 
-# tick_values: the `scalars` of a tick, in this order (numbers of values)
+def _slots(fields: list[tuple[str, int]]) -> list[int]:
+    """The first slot of each (name, count) field laid out one after the other."""
+    out, at = [], 0
+    for _, count in fields:
+        out.append(at)
+        at += count
+    return out
+
+
+# The row of a control tick is defined here only: `tick_scalars` packs what the flight knows of the tick into one
+# named float record (SCALARS: name, count), and the kernel `tick_values` turns it, with the state sample and the
+# reference, into the numeric columns (NUMERIC_COLUMNS) and the tracking row (TRACK), by the slots named below.
 SCALARS = [("wall_s", 1), ("t_s", 1), ("time_boot_ms", 1), ("t_track_s", 1), ("ref_yaw_rad", 1), ("u", 6),
            ("d_hat", 6), ("dist_force_ned_n", 3), ("dist_torque_frd_n_m", 3), ("setpoint", 11), ("link", 6),
            ("bad_samples", 1)]
 N_SCALARS = sum(n for _, n in SCALARS)
-TRACK_COLUMNS = 21        # t_track_s, position (3), reference (3), yaw, yaw reference, d_true (6), d_hat (6)
+(S_WALL_S, S_T_S, S_TIME_BOOT_MS, S_T_TRACK_S, S_REF_YAW, S_U, S_D_HAT, S_DIST_F, S_DIST_T, S_SETPOINT, S_LINK,
+ S_BAD_SAMPLES) = _slots(SCALARS)
+# the tracking row (the summary metrics' series): name, count
+TRACK = [("t_track_s", 1), ("position_ned_m", 3), ("reference_ned_m", 3), ("yaw_rad", 1), ("yaw_ref_rad", 1),
+         ("d_true", 6), ("d_hat", 6)]
+TRACK_COLUMNS = sum(n for _, n in TRACK)
+T_T, T_POS, T_REF, T_YAW, T_YAW_REF, T_D_TRUE, T_D_HAT = _slots(TRACK)
+# numeric columns the kernel writes (NUMERIC_COLUMNS positions)
+_C = NUMERIC_COLUMNS.index
+C_POS, C_VEL, C_QUAT, C_EULER, C_RATES = _C("x_m"), _C("vx_m_s"), _C("qw"), _C("roll_rad"), _C("p_rad_s")
+C_REF_POS, C_REF_VEL, C_REF_YAW = _C("ref_x_m"), _C("ref_vx_m_s"), _C("ref_yaw_rad")
+C_ERR_POS, C_ERR_YAW, C_U, C_D_HAT, C_D_TRUE = _C("err_x_m"), _C("err_yaw_rad"), _C("u_x"), _C("d_hat_x"), \
+    _C("d_true_x")
+C_SETPOINT = _C("sp_qw")
+N_TAIL = len(NUMERIC_COLUMNS) - C_SETPOINT    # setpoint, link counters, bad samples: copied as they come
+assert [c for c, _ in SCALARS[:4]] == NUMERIC_COLUMNS[:4] and N_TAIL == 11 + 6 + 1 \
+    and S_LINK == S_SETPOINT + 11 and S_BAD_SAMPLES == S_LINK + 6 and C_D_HAT == C_U + 6
+
+
+def tick_scalars(wall_s: float, t_s: float, t_track_s: float, ref_yaw_rad: float, u, d_hat, dist_force_ned_n,
+                 dist_torque_frd_n_m, setpoint, link, bad_samples: int) -> array:
+    """The named record of a tick for `tick_values` (SCALARS order): times (s; time_boot_ms from t_s), the
+    reference yaw, u and d_hat (6 each), the mock's disturbance force and torque (3 each), the setpoint sent (11:
+    quaternion, thrust, body rates, torque), the link counters (6: rx messages, bad, foreign, rejected, tx
+    messages, errors) and the bad-sample count. NaN for what is unknown."""
+    return array("d", (wall_s, t_s, round(t_s * 1000), t_track_s, ref_yaw_rad, *u, *d_hat, *dist_force_ned_n,
+                       *dist_torque_frd_n_m, *setpoint, *link, bad_samples))
 
 
 @njit
 def tick_values(values, pos, vel, q, rates, ref_pos, ref_vel, scalars, track, k: int) -> None:
     """The numeric columns of a tick's row (NUMERIC_COLUMNS order) into `values`, from the state sample
     (position, velocity NED, quaternion, body rates FRD), the reference (position, velocity; NaN without one) and
-    `scalars` (SCALARS order). Euler angles from the quaternion, error = position - reference and the yaw error
+    `scalars` (`tick_scalars`). Euler angles from the quaternion, error = position - reference and the yaw error
     wrapped, d_true = the mock's disturbance force and its torque as a generalized force W^T tau (NaN where the
-    autopilot publishes none; all six NaN without a force). If k >= 0, track[k] gets the tracking row (d_true
-    with the force even when the torque is unknown)."""
+    autopilot publishes none; all six NaN without a force). If k >= 0, track[k] gets the tracking row (TRACK;
+    d_true with the force even when the torque is unknown)."""
     qw, qx, qy, qz = q[0], q[1], q[2], q[3]
     roll, pitch, yaw = quat_to_euler_tuple(qw, qx, qy, qz)
-    ryaw = scalars[4]
-    fx, fy, fz, tx, ty, tz = scalars[17], scalars[18], scalars[19], scalars[20], scalars[21], scalars[22]
+    ryaw = scalars[S_REF_YAW]
+    fx, fy, fz = scalars[S_DIST_F], scalars[S_DIST_F + 1], scalars[S_DIST_F + 2]
+    tx, ty, tz = scalars[S_DIST_T], scalars[S_DIST_T + 1], scalars[S_DIST_T + 2]
     if tx == tx and ty == ty and tz == tz:
         cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
         gx = tx                                            # W(eta)^T tau
@@ -192,35 +230,34 @@ def tick_values(values, pos, vel, q, rates, ref_pos, ref_vel, scalars, track, k:
     for i in range(4):                                     # wall_s, t_s, time_boot_ms, t_track_s
         values[i] = scalars[i]
     for i in range(3):
-        values[4 + i] = pos[i]
-        values[7 + i] = vel[i]
-        values[17 + i] = rates[i]
-        values[20 + i] = ref_pos[i]
-        values[23 + i] = ref_vel[i]
-        values[27 + i] = pos[i] - ref_pos[i]
-    values[10], values[11], values[12], values[13] = qw, qx, qy, qz
-    values[14], values[15], values[16] = roll, pitch, yaw
-    values[26] = ryaw
-    values[30] = math.atan2(math.sin(yaw - ryaw), math.cos(yaw - ryaw))
-    for i in range(12):                                    # u, d_hat
-        values[31 + i] = scalars[5 + i]
-    if fx == fx:
-        values[43], values[44], values[45], values[46], values[47], values[48] = fx, fy, fz, gx, gy, gz
-    else:
-        for i in range(6):
-            values[43 + i] = math.nan
-    for i in range(18):                                    # setpoint, link counters, bad samples
-        values[49 + i] = scalars[23 + i]
+        values[C_POS + i] = pos[i]
+        values[C_VEL + i] = vel[i]
+        values[C_RATES + i] = rates[i]
+        values[C_REF_POS + i] = ref_pos[i]
+        values[C_REF_VEL + i] = ref_vel[i]
+        values[C_ERR_POS + i] = pos[i] - ref_pos[i]
+    values[C_QUAT], values[C_QUAT + 1], values[C_QUAT + 2], values[C_QUAT + 3] = qw, qx, qy, qz
+    values[C_EULER], values[C_EULER + 1], values[C_EULER + 2] = roll, pitch, yaw
+    values[C_REF_YAW] = ryaw
+    values[C_ERR_YAW] = wrap_pi(yaw - ryaw)
+    for i in range(6):
+        values[C_U + i] = scalars[S_U + i]
+        values[C_D_HAT + i] = scalars[S_D_HAT + i]
+    d_true = (fx, fy, fz, gx, gy, gz)
+    for i in range(6):
+        values[C_D_TRUE + i] = d_true[i] if fx == fx else math.nan
+    for i in range(N_TAIL):                                # setpoint, link counters, bad samples
+        values[C_SETPOINT + i] = scalars[S_SETPOINT + i]
     if k >= 0:
         row = track[k]
-        row[0] = scalars[3]
+        row[T_T] = scalars[S_T_TRACK_S]
         for i in range(3):
-            row[1 + i] = pos[i]
-            row[4 + i] = ref_pos[i]
-        row[7], row[8] = yaw, ryaw
-        row[9], row[10], row[11], row[12], row[13], row[14] = fx, fy, fz, gx, gy, gz
+            row[T_POS + i] = pos[i]
+            row[T_REF + i] = ref_pos[i]
+        row[T_YAW], row[T_YAW_REF] = yaw, ryaw
         for i in range(6):
-            row[15 + i] = scalars[11 + i]
+            row[T_D_TRUE + i] = d_true[i]
+            row[T_D_HAT + i] = scalars[S_D_HAT + i]
 
 
 def warm_up() -> None:

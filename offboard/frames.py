@@ -111,16 +111,21 @@ def euler_to_rotation(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.n
     ])
 
 
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a * b (apply b first, then a)."""
+@njit
+def quat_multiply_tuple(a: tuple, b: tuple) -> tuple[float, float, float, float]:
+    """Hamilton product a * b of [w, x, y, z] tuples (apply b first, then a): the one implementation."""
     aw, ax, ay, az = a
     bw, bx, by, bz = b
-    return np.array([
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ])
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b (apply b first, then a), as an array."""
+    return np.array(quat_multiply_tuple((float(a[0]), float(a[1]), float(a[2]), float(a[3])),
+                                        (float(b[0]), float(b[1]), float(b[2]), float(b[3]))))
 
 
 def quat_conjugate(q: np.ndarray) -> np.ndarray:

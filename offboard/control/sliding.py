@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..frames import wrap_pi
+
 
 def wrap_angle_error(e: np.ndarray) -> np.ndarray:
-    """Wrap the angle channels (3..5) of a generalized error to [-pi, pi)."""
+    """Wrap the angle channels (3..5) of a generalized error to [-pi, pi) (frames.wrap_pi)."""
     out = np.array(e, dtype=float)
-    out[3:] = (out[3:] + np.pi) % (2.0 * np.pi) - np.pi
+    out[3:] = [wrap_pi(float(v)) for v in out[3:]]
     return out
 
 

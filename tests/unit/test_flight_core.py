@@ -223,7 +223,7 @@ def test_flight_log_fsyncs_in_the_background(tmp_path):
 
 def _expected_row(pos, vel, q, rates, ref, scal):
     """A tick's numeric columns in plain Python (the definition tick_values follows)."""
-    from offboard.frames import quat_to_euler_tuple
+    from offboard.frames import quat_to_euler_tuple, wrap_pi
     roll, pitch, yaw = quat_to_euler_tuple(*q)
     rp, rv = ref if ref is not None else ([math.nan] * 3, [math.nan] * 3)
     ryaw = scal[4]
@@ -235,7 +235,7 @@ def _expected_row(pos, vel, q, rates, ref, scal):
     if math.isnan(f[0]):
         d_true = [math.nan] * 6
     row = (list(scal[:4]) + list(pos) + list(vel) + list(q) + [roll, pitch, yaw] + list(rates) + list(rp) + list(rv)
-           + [ryaw] + [pos[i] - rp[i] for i in range(3)] + [math.atan2(math.sin(yaw - ryaw), math.cos(yaw - ryaw))]
+           + [ryaw] + [pos[i] - rp[i] for i in range(3)] + [wrap_pi(yaw - ryaw)]
            + list(scal[5:17]) + d_true + list(scal[23:34]) + [int(v) for v in scal[34:41]])
     row[2] = int(row[2])
     return row, track
