@@ -1,5 +1,6 @@
-"""Speed of the batch simulator (the scalar kernels over N vehicles): vehicle-steps per second (1 ms physics steps, SMC+DO every 10 steps,
-torque output, paper spiral with Dryden turbulence on, per-vehicle parameter errors and seeds) at N = 1, 100, 1000.
+"""Speed of the batch simulator (the scalar kernels over N vehicles): vehicle-steps per second (1 ms physics
+steps, SMC+DO every 10 steps, torque output, paper spiral with Dryden turbulence on, per-vehicle parameter errors and
+seeds) at N = 1, 100, 1000.
 
 Prints the numbers and writes bench/results_batch.json. Never gated in CI.
 Run: python bench/bench_batch.py [--seconds 3] [--sizes 1,100,1000]

@@ -216,10 +216,10 @@ def bench_codec() -> dict:
     for name, msg in msgs.items():
         buf = msg.pack(m)
         assert codec.pack(msg, m) == buf
-        out[name] = {"bytes": len(buf), "pack_pymavlink_us": _best_us(lambda: msg.pack(m)),
-                     "pack_lean_us": _best_us(lambda: codec.pack(msg, m)),
-                     "parse_pymavlink_us": _best_us(lambda: pymavlink_parse(buf)),
-                     "parse_lean_us": _best_us(lambda: codec.parse(buf, parser))}
+        out[name] = {"bytes": len(buf), "pack_pymavlink_us": _best_us(lambda msg=msg: msg.pack(m)),
+                     "pack_lean_us": _best_us(lambda msg=msg: codec.pack(msg, m)),
+                     "parse_pymavlink_us": _best_us(lambda buf=buf: pymavlink_parse(buf)),
+                     "parse_lean_us": _best_us(lambda buf=buf: codec.parse(buf, parser))}
     sample = msgs["ATTITUDE_QUATERNION"].pack(m) + msgs["LOCAL_POSITION_NED"].pack(m)
     out["sample datagram (ATTITUDE_QUATERNION + LOCAL_POSITION_NED)"] = {
         "bytes": len(sample), "parse_pymavlink_us": _best_us(lambda: pymavlink_parse(sample)),

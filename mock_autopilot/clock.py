@@ -18,8 +18,9 @@ the pacer drops the backlog instead of racing to catch up (simulated time then r
    most MAX_DATAGRAM_BYTES, 1472): everything a run of physics steps emits goes out in the datagram that the
    run's sample at T closes, i.e. the other streams due at the previous sample's instant, the streams emitted
    since, then the sample, which goes out as soon as it is packed (the streams due at T after it are packed
-   while the peer computes its answer, and open the next datagram). Its own datagram each: a reply to a peer's datagram (COMMAND_ACK, TIMESYNC, PARAM_VALUE,
-   texts), a re-sent sample (one datagram) or HEARTBEAT, and at t = 0 everything but the sample (so a peer
+   while the peer computes its answer, and open the next datagram). Its own datagram each: a reply to a peer's
+   datagram (COMMAND_ACK, TIMESYNC, PARAM_VALUE, texts), a re-sent sample (one datagram) or HEARTBEAT, and at t = 0
+   everything but the sample (so a peer
    hears the first HEARTBEAT apart from the first sample). Real-time mode sends one message per datagram (as
    PX4 does).
 2. After sending a sample at T the mock does not advance simulated time until some peer answers with a

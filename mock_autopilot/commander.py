@@ -33,7 +33,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from offboard.frames import GRAVITY_M_S2
 
-from .personality import Mode, POSITION_LIKE, Personality
+from .personality import Mode, Personality
 
 TICK_S = 0.01                 # commander period in simulated time
 FORCE_MAGIC_PX4 = 21196

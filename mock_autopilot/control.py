@@ -102,7 +102,8 @@ def attitude_control(p: np.ndarray, q: Quat, q_sp: Quat, yaw_rate_ff_rad_s: floa
     dw = _clip(dyaw[0], -1.0, 1.0)
     dz = _clip(dyaw[3], -1.0, 1.0)
     yaw_weight = p[ATT_P_YAW_WEIGHT]
-    qd = quat_multiply_tuple(qd_red, (math.cos(yaw_weight * math.acos(dw)), 0.0, 0.0, math.sin(yaw_weight * math.asin(dz))))
+    qd = quat_multiply_tuple(qd_red, (math.cos(yaw_weight * math.acos(dw)), 0.0, 0.0,
+                                      math.sin(yaw_weight * math.asin(dz))))
     qe = quat_multiply_tuple(_qinv(q), qd)
     sgn = 2.0 if qe[0] >= 0.0 else -2.0
     rx = sgn * qe[1] * p[ATT_P_GAIN]

@@ -46,7 +46,7 @@ from offboard.paths import bundled_config
 
 from .clock import LockstepGate, RealTimePacer
 from .commander import TICK_S, Commander
-from .faults import FaultCounts, FaultSettings, FaultyLink
+from .faults import FaultSettings, FaultyLink
 from .intake import (Intake, PeerStats, _peek_answer_ms, _peek_msgid, decode_actuator_control,
                      decode_attitude_target, decode_position_target)
 from .personality import personality

@@ -244,9 +244,9 @@ class Streams:
         w, x, y, z = s[_Q:_Q + 4]
         p, q, r = s[_W:_W + 3]
         # velocity NED -> body FRD: v_b = R^T v_n
-        r00 = 1 - 2 * (y * y + z * z); r01 = 2 * (x * y - w * z); r02 = 2 * (x * z + w * y)
-        r10 = 2 * (x * y + w * z); r11 = 1 - 2 * (x * x + z * z); r12 = 2 * (y * z - w * x)
-        r20 = 2 * (x * z - w * y); r21 = 2 * (y * z + w * x); r22 = 1 - 2 * (x * x + y * y)
+        r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+        r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+        r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
         vbx = r00 * vn + r10 * ve + r20 * vd
         vby = r01 * vn + r11 * ve + r21 * vd
         vbz = r02 * vn + r12 * ve + r22 * vd

@@ -94,7 +94,8 @@ def _check_number(value: Any, kind: type, meta: dict, file: str, key: str) -> fl
     lo, hi = meta.get("min"), meta.get("max")
     too_low = lo is not None and (v <= lo if meta.get("min_exclusive") else v < lo)
     if too_low or (hi is not None and v > hi):
-        _fail(file, key, f"{_show(value)} is out of range, allowed {allowed_range(meta)}: {meta.get('description', '')}")
+        _fail(file, key, f"{_show(value)} is out of range, allowed {allowed_range(meta)}: "
+                         f"{meta.get('description', '')}")
     return int(v) if kind is int else v
 
 
@@ -113,7 +114,8 @@ def _convert(value: Any, tp: Any, meta: dict, file: str, key: str) -> Any:
     if origin is tuple:
         inner = typing.get_args(tp)[0]
         if not isinstance(value, (list, tuple)):
-            _fail(file, key, f"expected a list of {meta.get('shape') or ''} numbers in {allowed_range(meta)}, got {_show(value)}")
+            _fail(file, key, f"expected a list of {meta.get('shape') or ''} numbers in {allowed_range(meta)}, "
+                             f"got {_show(value)}")
         n = meta.get("shape")
         nested = typing.get_origin(inner) is tuple or dataclasses.is_dataclass(inner)
         if n is not None and not nested and len(value) != n:

@@ -6,8 +6,9 @@ and the log; the pure logic it feeds (state assembly and checks, limits, the pla
 flight_core.py.
 
 The control tick runs inside the datagram callback of the LOCAL_POSITION_NED message that completes a state
-sample (mission `tick_on: attitude`: of each ATTITUDE_QUATERNION, the last position carried to it): controller -> setpoint -> sendto with no task switch in between (state received -> setpoint sent is the
-loop's latency). Commands queued by the mission coroutine are sent just before the tick's setpoint, so against a
+sample (mission `tick_on: attitude`: of each ATTITUDE_QUATERNION, the last position carried to it): controller
+-> setpoint -> sendto with no task switch in between (state received -> setpoint sent is the loop's latency).
+Commands queued by the mission coroutine are sent just before the tick's setpoint, so against a
 lockstep mock they act at the sample they follow (see mock_autopilot/clock.py).
 
 Safety rules: a pilot (or the autopilot) switching the mode away from OFFBOARD/GUIDED, telemetry older than
@@ -223,9 +224,9 @@ class FlightRunner:
                 fut.set_result(m.result)
         elif mid == mavlink.MAVLINK_MSG_ID_STATUSTEXT:
             text = m.text if isinstance(m.text, str) else m.text.decode(errors="replace")
-            for text in self._statustext_chunks.feed(text.rstrip("\x00"), getattr(m, "id", 0) or 0,
-                                                     getattr(m, "chunk_seq", 0) or 0):
-                self._statustext.append((time.monotonic(), text))
+            for joined in self._statustext_chunks.feed(text.rstrip("\x00"), getattr(m, "id", 0) or 0,
+                                                       getattr(m, "chunk_seq", 0) or 0):
+                self._statustext.append((time.monotonic(), joined))
                 del self._statustext[:-20]
                 self.say(f"autopilot: {text}")
         elif mid == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:

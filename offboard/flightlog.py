@@ -21,7 +21,7 @@ import os
 import threading
 from array import array
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 
@@ -268,7 +268,7 @@ def warm_up() -> None:
                     array("d", bytes(8 * N_SCALARS)), np.empty((1, TRACK_COLUMNS)), 0)
 
 
-def read_log(path: str | Path) -> tuple[dict[str, np.ndarray], list[str], int]:
+def read_log(path: str | Path) -> tuple[dict[str, Any], list[str], int]:
     """(numeric columns, phase per row, rows cut) of a flight log. Rows cut short at the end (a killed writer: the
     last line without its line end, or with too few fields) are skipped and counted; rows in the middle with the
     wrong field count are skipped and their line numbers kept

@@ -2,8 +2,9 @@
 
 Every kernel is plain Python decorated with `njit`. Whether a process compiles them is decided once, before the
 first kernel module is imported: `configure(default)` (the commands call it first thing; `OFFBOARD_JIT=1` / `0`
-in the environment overrides their default, and `OFFBOARD_JIT=1` also compiles in a script that never calls it). Without it, and wherever numba is not installed (it is the optional
-extra `pip install ".[sim]"`), `njit` returns the function itself and nothing imports numba: the flight, `--help`,
+in the environment overrides their default, and `OFFBOARD_JIT=1` also compiles in a script that never calls it).
+Without it, and wherever numba is not installed (it is the optional extra `pip install ".[sim]"`), `njit` returns the
+function itself and nothing imports numba: the flight, `--help`,
 `check-config`, `fly --dry-run` and `report` never compile. Compiled or not, the results are the same to
 rounding (numba's libm and FMA contraction may differ in the last bits); kernels keep Python semantics (numba's
 default error model: a division by zero raises ZeroDivisionError in both modes). NUMBA_DISABLE_JIT=1 (numba's
@@ -30,7 +31,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, TypeVar
 
-F = TypeVar("F", bound=Callable)
+R = TypeVar("R")
 
 PACKAGE_ROOTS = (Path(__file__).resolve().parent, Path(__file__).resolve().parent.parent / "mock_autopilot")
 # a cold compile of every kernel (controller, filter, allocation, physics, log row, batch loop), measured on the
@@ -114,16 +115,17 @@ def enable() -> bool:
         import numba
     except ImportError:
         return False
-    if numba.config.DISABLE_JIT:
+    config: Any = numba.config
+    if config.DISABLE_JIT:
         return False
-    numba.config.CACHE_DIR = cache_dir()
+    config.CACHE_DIR = cache_dir()
     _numba = numba
     _Announcer.install(numba)
     COMPILED = True
     return True
 
 
-def njit(fn: F) -> F:
+def njit(fn: Callable[..., R]) -> Callable[..., R]:
     """`fn` compiled (nopython, cached on disk) if this process compiles, else `fn` itself."""
     global _frozen
     if not _frozen and not COMPILED and os.environ.get("OFFBOARD_JIT", "").strip() == "1":

@@ -159,7 +159,8 @@ def _legend(fig, axes) -> None:
     for ax in np.atleast_1d(axes).ravel():
         for h, lab in zip(*ax.get_legend_handles_labels()):
             if lab not in labels:
-                handles.append(h), labels.append(lab)
+                handles.append(h)
+                labels.append(lab)
     if handles:
         h_in = fig.get_figheight()            # below the two title lines, whatever the figure's height
         fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 1.0 - 0.5 / h_in),

@@ -494,9 +494,11 @@ def load_mission(path: str | Path) -> Mission:
 
 
 __all__ = [
-    "ConfigError", "VehicleSettings", "InnerLoopSettings", "PositionLoopSettings", "ControllerSettings", "ObserverSettings",
+    "ConfigError", "VehicleSettings", "InnerLoopSettings", "PositionLoopSettings", "ControllerSettings",
+    "ObserverSettings",
     "AllocationSettings", "TrajectorySettings", "DisturbanceSettings", "SinusoidSettings", "GustSettings",
     "DrydenSettings", "MismatchSettings", "ScenarioFile", "Scenario", "load_vehicle", "load_controller",
     "load_scenario", "load_settings", "load_yaml", "Optional", "MissionSettings", "SafetySettings",
-    "TakeoffSettings", "StateCheckSettings", "LatencySettings", "LandingSettings", "TimeoutSettings", "ArduPilotSettings", "Mission", "load_mission",
+    "TakeoffSettings", "StateCheckSettings", "LatencySettings", "LandingSettings", "TimeoutSettings",
+    "ArduPilotSettings", "Mission", "load_mission",
 ]

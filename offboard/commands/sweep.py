@@ -16,8 +16,9 @@ from ..config import ConfigError
 from ..settings import load_scenario
 from ..sweep import DEFAULT_VARY, METRICS, aggregate, parse_vary, sample, table, truth_and_model
 
-_HELP_VARY = (f"what to vary, comma-separated (default {DEFAULT_VARY.replace('%', '%%')}): mass=+-P%% (true mass; the controller keeps "
-              "the vehicle file's), inertia=+-P%% (true inertia, all axes), hover_thrust=+-P%% (the controller's "
+_HELP_VARY = (f"what to vary, comma-separated (default {DEFAULT_VARY.replace('%', '%%')}): mass=+-P%% "
+              "(true mass; the controller keeps the vehicle file's), inertia=+-P%% (true inertia, all axes), "
+              "hover_thrust=+-P%% (the controller's "
               "hover-thrust belief), wind_seed (each run its own Dryden turbulence seed; if the scenario has "
               "Dryden turbulence off, this turns it on with the scenario's dryden settings - the defaults "
               "sigma 0.5/0.5/0.25 m/s, length scales 200/200/50 m, airspeed 5 m/s - unless set)")
@@ -30,7 +31,8 @@ class _OneLineError(Exception):
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sweep", help="Monte-Carlo sweep of a scenario over parameter errors and wind seeds "
                        "(the batch simulator: the scalar kernels over N vehicles)")
-    p.add_argument("scenario", help="scenario file, e.g. configs/scenarios/paper_spiral.yaml (its output: torque or attitude)")
+    p.add_argument("scenario", help="scenario file, e.g. configs/scenarios/paper_spiral.yaml (its output: torque "
+                   "or attitude)")
     p.add_argument("--n", default="1000", help="runs per controller (default 1000)")
     p.add_argument("--vary", default=DEFAULT_VARY, help=_HELP_VARY)
     p.add_argument("--controller", default="smc,smc_do", help="comma-separated list of smc, smc_do "

@@ -23,7 +23,7 @@ from __future__ import annotations
 import asyncio
 import time
 from dataclasses import asdict, dataclass
-from typing import Callable, Optional
+from typing import Any, Callable, Optional
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -185,7 +185,7 @@ class MavlinkLink:
         self._transport: Optional[asyncio.BaseTransport] = None
         self._remote: Optional[tuple[str, int]] = None
         self._addr: Optional[tuple] = None   # address of the datagram being delivered
-        self._serial = None
+        self._serial: Any = None                 # a pyserial Serial (optional dependency)
         self._loop: Optional[asyncio.AbstractEventLoop] = None
 
     def _reset_parser(self) -> None:
@@ -289,7 +289,7 @@ class MavlinkLink:
             if self._serial is not None:
                 self._serial.write(buf)
             elif self._transport is not None and self._remote is not None:
-                self._transport.sendto(buf, self._remote)
+                self._transport.sendto(buf, self._remote)  # type: ignore[attr-defined]
             else:
                 self.stats.tx_errors += 1
                 return False

@@ -10,7 +10,6 @@ import os
 import signal
 import sys
 
-import pytest
 
 from mock_autopilot.personality import Mode
 from offboard.commands.fly import fly_async

@@ -70,9 +70,10 @@ async def test_a_sample_in_one_datagram_with_the_first_heartbeat_is_answered(tmp
 
     from flight_helpers import UdpRelay
 
-    joined = []
+    joined: list = []
+    held: list = []
 
-    def join_heartbeat_with_next(data: bytes, held: list = []):
+    def join_heartbeat_with_next(data: bytes):
         if held:                                    # the held HEARTBEAT datagram goes out with this one
             joined.append(data[7] | data[8] << 8 | data[9] << 16)
             return held.pop() + data

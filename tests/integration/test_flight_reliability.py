@@ -72,7 +72,7 @@ async def test_forged_sender_is_ignored_and_counted(tmp_path):
             land = (4 << 16) | (6 << 24)
             for sysid, compid in ((2, 1), (1, 2), (1, 1)):
                 m = mav.MAVLink(None, sysid, compid)
-                for i in range(50):
+                for _ in range(50):
                     t_ms = int(runner.last_state.t_s * 1000) + 1
                     forger.sendto(mav.MAVLink_local_position_ned_message(t_ms, 50.0, 50.0, -20.0, 9, 9, 9
                                                                          ).pack(m), target)

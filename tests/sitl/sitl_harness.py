@@ -320,8 +320,8 @@ def fly(mission: Path, connect: str, tmp_path: Path, *extra: str, timeout_s: flo
         name: str = "flight") -> Flight:
     """Run `offboard fly MISSION --connect URL --log ... --json ...` as a subprocess (the CLI a user runs)."""
     log, js = tmp_path / f"{name}.csv", tmp_path / f"{name}.json"
-    cmd = [sys.executable, "-m", "offboard", "fly", str(Path(mission).resolve()), "--connect", connect, "--log", str(log),
-           "--json", str(js), *extra]
+    cmd = [sys.executable, "-m", "offboard", "fly", str(Path(mission).resolve()), "--connect", connect,
+           "--log", str(log), "--json", str(js), *extra]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, cwd=tmp_path)
     summary = json.loads(js.read_text()) if js.exists() else None
     (tmp_path / f"{name}.out").write_text(p.stdout + "\n--- stderr ---\n" + p.stderr)

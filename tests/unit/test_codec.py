@@ -42,7 +42,7 @@ def _random_fields(cls, rng: random.Random, zero_tail: bool = False) -> list:
     """Random constructor arguments of message class cls (see _random_message)."""
     values = []
     n = len(cls.fieldnames)
-    for i, (name, ftype) in enumerate(zip(cls.fieldnames, cls.fieldtypes)):
+    for i, (_name, ftype) in enumerate(zip(cls.fieldnames, cls.fieldtypes)):
         length = cls.lengths[cls.orders[i]]
         zero = zero_tail and i >= n // 2
         if ftype == "char":                 # raw bytes: text, NULs inside and at the end, non-ASCII, overlong
@@ -327,8 +327,8 @@ def test_offboard_link_counts_fuzz_exactly_as_pymavlink_alone():
     results = []
     for lean in (True, False):
         got = []
-        link = MavlinkLink(parse_url("udpout://127.0.0.1:9"), lambda m, t: got.append(m),
-                           on_values=lambda v, t: got.append(v), values_ids=values_ids, reads=reads)
+        link = MavlinkLink(parse_url("udpout://127.0.0.1:9"), lambda m, t, got=got: got.append(m),
+                           on_values=lambda v, t, got=got: got.append(v), values_ids=values_ids, reads=reads)
         if not lean:
             link._codec = None
         for i, d in enumerate(datagrams):

@@ -97,7 +97,8 @@ def test_docs_config_reference_lists_every_key():
 
 
 @pytest.mark.parametrize("names,words", [(["ATTITUDE", "NOT_A_MESSAGE"], "'NOT_A_MESSAGE' is not a MAVLink message"),
-                                         (["attitude", "local_position_ned"], "LOCAL_POSITION_NED is read by the flight")])
+                                         (["attitude", "local_position_ned"],
+                                          "LOCAL_POSITION_NED is read by the flight")])
 def test_mission_streams_off_names_real_unread_streams(tmp_path, names, words):
     mission = yaml.safe_load((ROOT / "configs/missions/spiral.yaml").read_text())
     for key in ("vehicle", "controller"):

@@ -310,7 +310,7 @@ def test_core_holds_the_last_setpoint_then_fails(core):
     core.enter(TAKEOFF, 0.0)
     good = core.tick(_state([0, 0, -0.5], t=1.0))
     q = list(good.message.q)
-    for i, t in enumerate((1.01, 1.1, 1.3)):
+    for t in (1.01, 1.1, 1.3):
         res = core.hold(t, "position jump")
         assert res.held and res.failed is None
         assert res.message is good.message and res.message.time_boot_ms == round(t * 1000)

@@ -53,7 +53,8 @@ def test_cache_copes_with_a_home_it_cannot_write(tmp_path, monkeypatch):
 
 # `offboard` commands that must never import numba (start-up in well under a second, nothing to compile)
 NO_COMPILER = [["--help"], ["check-config", "configs/vehicles/x500.yaml", "configs/missions/spiral.yaml"],
-               ["fly", "configs/missions/spiral.yaml", "--dry-run"], ["report", "LOG"], ["sim", "--help"]]
+               ["fly", "configs/missions/spiral.yaml", "--dry-run", "--connect", "udpout://127.0.0.1:14580"],
+               ["report", "LOG"], ["sim", "--help"]]
 _PROBE = ("import sys\nfrom offboard.cli import main\ntry:\n    code = main(sys.argv[1:])\nexcept SystemExit as e:\n"
           "    code = e.code\nprint('numba imported:', 'numba' in sys.modules)\nsys.exit(code)\n")
 

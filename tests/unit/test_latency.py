@@ -14,7 +14,8 @@ D_TRUE = np.array([1.2, -0.8, 2.0, 0.02, -0.03, 0.05])
 def run_delayed_plant(observer, delay_s, n=120, dt=0.01, sub=20):
     """Nominal plant M q'' + C q' + G = u(t) + d where u(t) is the input recorded at the latest sample
     t_j <= t - delay_s (before the first one acts: hover), and the recorded inputs jump every sample
-    (random +-0.5 N, +-0.01 N m around hover, seeded, as a law reacting to a noisy link would). Returns d - d^ per sample."""
+    (random +-0.5 N, +-0.01 N m around hover, seeded, as a law reacting to a noisy link would). Returns d - d^ per
+    sample."""
     q = np.array([0, 0, -1.0, 0.05, -0.05, 0.2])
     q_dot = np.zeros(6)
     hist = [(-1.0, MODEL.gravity_vector.copy())]           # (sample time, input)

@@ -12,7 +12,6 @@ import pytest
 from offboard.build import build_controller, build_trajectory
 from offboard.control import law
 from offboard.control.observer import DisturbanceObserver
-from offboard.control.types import VehicleState
 from offboard.jit import COMPILED
 
 from compiled_helpers import uncompiled

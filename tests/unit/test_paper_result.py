@@ -1,4 +1,5 @@
-"""The paper's spiral experiment in simulation: SMC+DO beats SMC by the required margins (RMSE ratio and estimate error)."""
+"""The paper's spiral experiment in simulation: SMC+DO beats SMC by the required margins (RMSE ratio and estimate
+error)."""
 import pytest
 
 from mock_autopilot.sim import run_scenario

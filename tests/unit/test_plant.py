@@ -23,7 +23,7 @@ def x500():
 def test_plant_integrates_at_1khz(x500):
     p = Plant(x500, None, position_ned_m=(0.0, 0.0, -5.0))
     assert p.physics_dt_s == 0.001 and p.mode == "off"
-    for k in range(1, 1001):
+    for _ in range(1, 1001):
         p.step()
     assert p.t_s == pytest.approx(1.0, abs=1e-9)
     assert p.dynamics.t_s == p.state.t_s
