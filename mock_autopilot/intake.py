@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Callable
 
 from pymavlink.dialects.v20 import common as mav
 
-from offboard.mavcodec import codec_for, wire_index
+from offboard.mavcodec import wire_index, wire_values_for
 from offboard.mavsign import is_signing_rejection
 
 from .commander import Setpoint
@@ -77,7 +77,7 @@ class Intake:
         self._srv = server
         self._parser = parser
         self._codec = server._codec              # None with signing (pymavlink checks every packet then)
-        self._wire_values = codec_for(server._dialect).wire_values
+        self._wire_values = wire_values_for(server._dialect)
         self._mav = server._mav
         self._send = server._send
         self._streams = server.streams

@@ -1,5 +1,8 @@
 """A lean MAVLink 2 codec for the few messages that flow every lockstep tick, shared by the offboard link and the
-mock autopilot. Everything it does not handle goes to pymavlink unchanged.
+mock autopilot. Everything it does not handle goes to pymavlink unchanged. It is built on pymavlink's generated
+tables, so `codec_for` checks it against pymavlink once per process (`self_check`: every hot id packed and parsed
+both ways) and hands out None, i.e. pymavlink alone, on any difference; pyproject pins pymavlink to the range
+this is tested with.
 
 Why: pymavlink's generic path costs 8-12 us to pack and 18-32 us to parse one of these messages (header object,
 bytearray concatenations, the `parse_char` state machine, field re-ordering loops); at 250 samples per second and
@@ -197,10 +200,6 @@ class Codec:
         self.ids = frozenset(self._specs)
         self._extras = {i: bytes((c.crc_extra,)) for i, c in dialect.mavlink_map.items()}   # for skipped frames
 
-    def skip_ids(self, reads: frozenset) -> frozenset:
-        """The dialect's message ids that are not in `reads`: the `skip_ids` of a receiver that reads those."""
-        return frozenset(self._extras) - reads
-
     # --- packing ----------------------------------------------------------------------------------------------
 
     def pack(self, msg, mav) -> Optional[bytes]:
@@ -242,7 +241,7 @@ class Codec:
         """The messages of one datagram as `parser.parse_buffer(data)` gives them, if the whole datagram is clean
         unsigned MAVLink 2; None otherwise (parse it with pymavlink then). `parser` decodes the non-hot frames.
         Frames of `values_ids` (a subset of this codec's ids) come as (msg_id, src_system, src_component, values)
-        tuples, frames of `skip_ids` (dialect ids, see `skip_ids()`) are only checked (CRC) and come as
+        tuples, frames of `skip_ids` (dialect ids the receiver does not read) are only checked (CRC) and come as
         (msg_id, src_system, src_component, None): not decoded."""
         n = len(data)
         if n < HEADER_LEN_V2 + CRC_LEN:
@@ -293,15 +292,101 @@ class Codec:
         return out
 
 
-_DEFAULT: dict[object, Codec] = {}
+def _sample_fields(cls, k: int) -> list:
+    """Field values (declaration order) of a test message of pymavlink class `cls`: k = 0 every field non-zero,
+    k = 1 every field but the first zero (MAVLink 2 truncation)."""
+    out = []
+    for i, ftype in enumerate(cls.fieldtypes):
+        n = cls.lengths[cls.orders[i]]
+        if ftype == "char":
+            out.append(b"ok" if k == 0 or i == 0 else b"")
+            continue
+        if k == 1 and i > 0:
+            v: float = 0
+        elif ftype in ("float", "double"):
+            v = 1.25 + 0.5 * i
+        else:
+            v = 1 + i % 100                                  # fits every integer type
+        out.append(v if n == 1 else [v + j for j in range(n)] if v else [v] * n)
+    return out
 
 
-def codec_for(dialect=_common) -> Codec:
-    """The shared default codec (HOT_IDS) of a dialect."""
-    c = _DEFAULT.get(dialect)
-    if c is None:
-        c = _DEFAULT[dialect] = Codec(dialect)
+def self_check(codec: Codec) -> Optional[str]:
+    """Pack and parse a test message of each of the codec's ids both ways, lean and pymavlink; None if every
+    byte and field agrees, else what differs (one line)."""
+    dialect = codec.dialect
+    for msg_id in sorted(codec.ids):
+        cls = dialect.mavlink_map[msg_id]
+        for k in (0, 1):
+            try:
+                mav = dialect.MAVLink(None, 1, 1)
+                msg = cls(*_sample_fields(cls, k))
+                lean = codec.pack(msg, mav)
+                ref = msg.pack(mav)
+                if lean != ref:
+                    return f"{cls.msgname}: packed bytes differ"
+                parser = dialect.MAVLink(None, 255, 0)
+                theirs = parser.parse_buffer(ref) or []
+                mine = codec.parse(ref, dialect.MAVLink(None, 255, 0))
+                if mine is None or len(mine) != 1 or len(theirs) != 1 or mine[0].to_dict() != theirs[0].to_dict():
+                    return f"{cls.msgname}: parsed fields differ"
+                values = codec.parse(ref, parser, frozenset((msg_id,)))
+                if values is None or _trimmed(values[0][3]) != _trimmed(codec.wire_values(theirs[0])) \
+                        or _trimmed(generic_wire_values(theirs[0])) != _trimmed(values[0][3]):
+                    return f"{cls.msgname}: wire values differ"
+            except Exception as exc:                    # any failure of the lean path counts as a mismatch
+                return f"{cls.msgname}: {type(exc).__name__}: {exc}"
+    return None
+
+
+def _trimmed(values: tuple) -> tuple:
+    """Wire values with char fields NUL-trimmed (a parsed frame's are NUL-padded)."""
+    return tuple(v.rstrip(b"\x00") if isinstance(v, bytes) else v for v in values)
+
+
+_DEFAULT: dict[object, Optional[Codec]] = {}
+
+
+def codec_for(dialect=_common, warn=None) -> Optional[Codec]:
+    """The shared default codec (HOT_IDS) of a dialect, checked against pymavlink once per process
+    (`self_check`); None if it disagrees in any byte or field (the callers then use pymavlink alone, and
+    `warn(text)`, default stderr, is told once)."""
+    if dialect in _DEFAULT:
+        return _DEFAULT[dialect]
+    c: Optional[Codec] = Codec(dialect)
+    why = self_check(c)
+    if why is not None:
+        import sys
+        import pymavlink
+        (warn or (lambda text: print(text, file=sys.stderr)))(
+            f"offboard: the lean MAVLink codec disagrees with pymavlink {getattr(pymavlink, '__version__', '?')} "
+            f"({why}); using pymavlink alone (slower)")
+        c = None
+    _DEFAULT[dialect] = c
     return c
 
 
-__all__ = ["Codec", "HOT_IDS", "codec_for", "crc16", "lean_ids", "wire_index"]
+def generic_wire_values(msg) -> tuple:
+    """The flat wire-order values of any message object (pymavlink's tables, no generated code): what
+    `Codec.wire_values` gives, for when the lean codec is off."""
+    cls = type(msg)
+    out: list = []
+    for name, n in zip(cls.ordered_fieldnames, cls.lengths):
+        chars = cls.fieldtypes[cls.fieldnames.index(name)] == "char"
+        if chars:
+            out.append(getattr(msg, f"_{name}_raw"))
+        elif n == 1:
+            out.append(getattr(msg, name))
+        else:
+            out.extend(getattr(msg, name))
+    return tuple(out)
+
+
+def wire_values_for(dialect=_common):
+    """wire_values(msg) of the dialect: the checked lean codec's, else `generic_wire_values`."""
+    c = codec_for(dialect)
+    return c.wire_values if c is not None else generic_wire_values
+
+
+__all__ = ["Codec", "HOT_IDS", "codec_for", "crc16", "generic_wire_values", "lean_ids", "self_check",
+           "wire_index", "wire_values_for"]

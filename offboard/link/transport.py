@@ -15,8 +15,9 @@ is signed and unsigned / badly signed / replayed messages are refused (except th
 Every datagram lands in exactly one outcome counter (`LinkStats.accounted`). Nothing here raises on bad input.
 
 Speed (a lockstep tick is one datagram each way): unsigned hot messages are packed and parsed by the lean codec
-(codec.py: same bytes, same messages, same datagram outcomes as pymavlink; everything else is pymavlink's), and
-the UDP transport reads with a 64 KiB buffer (`tune_datagram_transport`).
+(mavcodec.py, checked against pymavlink when first used, pymavlink alone on any mismatch: same bytes, same
+messages, same datagram outcomes as pymavlink; everything else is pymavlink's), and the UDP transport reads with
+a 64 KiB buffer (`tune_datagram_transport`).
 """
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ from typing import Any, Callable, Optional
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..mavcodec import codec_for
+from ..mavcodec import codec_for, wire_values_for
 
 MessageHandler = Callable[[object, int], None]   # (message, receive time in perf_counter_ns)
 # (values tuple (msg_id, src_system, src_component, flat wire-order field values), receive time in perf_counter_ns)
@@ -165,10 +166,10 @@ class MavlinkLink:
         self.on_message = on_message
         self.on_values = on_values
         self.values_ids = frozenset(values_ids) if on_values is not None else frozenset()
-        codec = codec_for(mavlink)
-        self._wire_values = codec.wire_values
+        self._wire_values = wire_values_for(mavlink)
         # what the link only checks and counts: every message of the dialect not read
-        self._skip_ids = codec.skip_ids(frozenset(reads) | self.values_ids) if reads is not None else frozenset()
+        self._skip_ids = (frozenset(mavlink.mavlink_map) - frozenset(reads) - self.values_ids if reads is not None
+                          else frozenset())
         self.stats = LinkStats()
         self.peer_system: Optional[int] = None
         self.peer_component: Optional[int] = None

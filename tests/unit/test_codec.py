@@ -379,3 +379,29 @@ def test_pure_python_crc_is_fastcrc():
     for n in (0, 1, 7, 44, 245):
         data = bytes(rng.getrandbits(8) for _ in range(n))
         assert _crc_py(data) == crc16(data) and _crc_py(b"\x05", _crc_py(data)) == crc16(b"\x05", crc16(data))
+
+
+def test_self_check_passes_here_and_catches_a_wrong_table(monkeypatch):
+    """The start-up check agrees with pymavlink on this install; a codec whose tables disagree (a crc_extra off
+    by one, as a changed pymavlink could make) is refused and the link falls back to pymavlink alone."""
+    from offboard import mavcodec
+    assert mavcodec.self_check(mavcodec.Codec()) is None
+    bad = mavcodec.Codec()
+    spec = bad._specs[mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED]
+    spec.extra = bytes(((spec.extra[0] + 1) & 0xFF,))
+    assert "LOCAL_POSITION_NED" in mavcodec.self_check(bad)
+    monkeypatch.setattr(mavcodec, "_DEFAULT", {})
+    monkeypatch.setattr(mavcodec, "Codec", lambda dialect: bad)
+    said = []
+    assert mavcodec.codec_for(mav, warn=said.append) is None
+    assert len(said) == 1 and "using pymavlink alone" in said[0]
+    assert mavcodec.wire_values_for(mav) is mavcodec.generic_wire_values
+
+
+def test_generic_wire_values_equal_the_generated_ones():
+    from offboard import mavcodec
+    codec = mavcodec.Codec()
+    for msg_id in sorted(codec.ids):
+        cls = mav.mavlink_map[msg_id]
+        msg = cls(*mavcodec._sample_fields(cls, 0))
+        assert mavcodec.generic_wire_values(msg) == codec.wire_values(msg), cls.msgname
