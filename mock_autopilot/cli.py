@@ -1,7 +1,7 @@
 """`mock-autopilot`: a PX4-compatible (or ArduPilot Copter) SITL on UDP MAVLink. See server.py and clock.py.
 
     mock-autopilot [--vehicle configs/vehicles/x500.yaml] [--scenario FILE] [--autopilot px4|ardupilot]
-                   [--bind 127.0.0.1:14580] [--remote 127.0.0.1:14540 | --no-remote]
+                   [--bind 127.0.0.1:14580] [--remote 127.0.0.1:14540 | --no-remote] [--gcs [HOST:PORT]]
                    [--speed FACTOR | --lockstep [--lockstep-grace S] [--lockstep-idle-speed F]]
                    [--seed N] [--prearm-fail REASON]
                    [--signing-key FILE [--allow-unsigned MSG,MSG]]
@@ -20,6 +20,7 @@ import signal
 import sys
 
 from offboard import aio
+from offboard.paths import package_version
 
 USAGE_EXIT = 2
 
@@ -99,6 +100,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--remote", type=_address, default=("127.0.0.1", 14540), metavar="HOST:PORT",
                    help="always send to this address too (PX4 SITL: 14540)")
     p.add_argument("--no-remote", action="store_true", help="only answer peers that sent something")
+    p.add_argument("--gcs", type=_address, nargs="?", const=("127.0.0.1", 14550), default=None, metavar="HOST:PORT",
+                   help="also send everything to a ground station, as PX4 SITL does (default with the flag: "
+                        "127.0.0.1:14550, QGroundControl's port)")
+    p.add_argument("--version", action="version", version=f"mock-autopilot {package_version()}")
     timing = p.add_mutually_exclusive_group()
     timing.add_argument("--speed", type=_positive, default=1.0, metavar="FACTOR",
                         help="simulated seconds per wall second (default 1)")
@@ -143,7 +148,7 @@ def options_from_args(argv: list[str] | None = None):
                            reorder=a.reorder, blackouts_s=tuple(a.blackout), seed=fseed,
                            directions=a.fault_direction)
     return MockOptions(vehicle_path=a.vehicle, scenario_path=a.scenario, autopilot=a.autopilot, bind=a.bind,
-                       remote=None if a.no_remote else a.remote, speed=a.speed, lockstep=a.lockstep,
+                       remote=None if a.no_remote else a.remote, gcs=a.gcs, speed=a.speed, lockstep=a.lockstep,
                        lockstep_grace_s=a.lockstep_grace, lockstep_idle_speed=a.lockstep_idle_speed,
                        seed=a.seed, prearm_fail=a.prearm_fail, announce=True, signing_key=a.signing_key,
                        allow_unsigned=a.allow_unsigned, faults=faults if faults.active else None)

@@ -100,6 +100,11 @@ class Intake:
             mav.MAVLINK_MSG_ID_PARAM_REQUEST_READ: self._on_param_request_read,
             mav.MAVLINK_MSG_ID_PARAM_SET: self._on_param_set,
             mav.MAVLINK_MSG_ID_TIMESYNC: self._on_timesync,
+            mav.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: self._on_mission_request_list,
+            mav.MAVLINK_MSG_ID_MISSION_COUNT: self._on_mission_count,
+            mav.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: self._on_mission_clear_all,
+            mav.MAVLINK_MSG_ID_MISSION_REQUEST_INT: self._on_mission_request_item,
+            mav.MAVLINK_MSG_ID_MISSION_REQUEST: self._on_mission_request_item,
         }
         self._values_handlers = {_SAT: self._attitude_target}    # the same messages as wire-order values
 
@@ -362,6 +367,39 @@ class Intake:
         else:
             table.set(name, value)
         self._send_param(prm)
+
+
+    # mission protocol: the mock stores no mission, geofence or rally points, and says so the way PX4 does for an
+    # empty vehicle (a ground station's start-up reads all three lists and reports a failed transfer otherwise)
+
+    def _on_mission_request_list(self, m, peer: PeerStats) -> None:
+        if not self._for_us(m.target_system, m.target_component):
+            return
+        self._send(self._mav.mission_count_encode(m.get_srcSystem(), m.get_srcComponent(), 0,
+                                                  getattr(m, "mission_type", 0)))
+
+    def _on_mission_count(self, m, peer: PeerStats) -> None:
+        """An upload: an empty list (clearing) is accepted; items are refused, the mock has nowhere to fly them."""
+        if not self._for_us(m.target_system, m.target_component):
+            return
+        result = mav.MAV_MISSION_ACCEPTED if m.count == 0 else mav.MAV_MISSION_UNSUPPORTED
+        if m.count:
+            self._srv.statustext(4, "mock: missions, geofences and rally points are not stored")
+        self._send(self._mav.mission_ack_encode(m.get_srcSystem(), m.get_srcComponent(), result,
+                                                getattr(m, "mission_type", 0)))
+
+    def _on_mission_clear_all(self, m, peer: PeerStats) -> None:
+        if not self._for_us(m.target_system, m.target_component):
+            return
+        self._send(self._mav.mission_ack_encode(m.get_srcSystem(), m.get_srcComponent(), mav.MAV_MISSION_ACCEPTED,
+                                                getattr(m, "mission_type", 0)))
+
+    def _on_mission_request_item(self, m, peer: PeerStats) -> None:
+        """An item of an empty list: there is none."""
+        if not self._for_us(m.target_system, m.target_component):
+            return
+        self._send(self._mav.mission_ack_encode(m.get_srcSystem(), m.get_srcComponent(),
+                                                mav.MAV_MISSION_INVALID_SEQUENCE, getattr(m, "mission_type", 0)))
 
 
 # --- setpoint decoding (pure) -------------------------------------------------------------------------------------

@@ -70,6 +70,7 @@ class MockOptions:
     autopilot: str = "px4"
     bind: tuple[str, int] = ("127.0.0.1", 14580)
     remote: tuple[str, int] | None = ("127.0.0.1", 14540)
+    gcs: tuple[str, int] | None = None              # a ground station's address (QGroundControl: 127.0.0.1:14550)
     speed: float = 1.0
     lockstep: bool = False
     lockstep_grace_s: float = 0.3
@@ -227,6 +228,8 @@ class MockAutopilot:
         self._dests: list = []
         if o.remote is not None:
             self._dests.append(tuple(o.remote))
+        if o.gcs is not None and tuple(o.gcs) not in self._dests:
+            self._dests.append(tuple(o.gcs))
         self._transport: asyncio.DatagramTransport | None = None
         self._task: asyncio.Task | None = None
         self._wake: asyncio.Future | None = None

@@ -10,6 +10,7 @@ import os
 import sys
 
 from .config import ConfigError
+from .paths import package_version
 
 # subcommand modules, each with add_parser(sub) -> sets func(args) -> exit code
 COMMANDS = ("sim", "check_config", "fly", "demo", "report", "sweep")
@@ -22,18 +23,10 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: {message} (see {self.prog.split()[0]} --help)\n")
 
 
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-    try:
-        return version("offboard-smcdo")
-    except PackageNotFoundError:
-        return "unknown (not installed)"
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog="offboard", description="SMC + disturbance-observer offboard control "
                                      "for PX4 / ArduPilot multicopters")
-    parser.add_argument("--version", action="version", version=f"offboard {_version()}")
+    parser.add_argument("--version", action="version", version=f"offboard {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser, metavar="COMMAND",
                                 title="commands (offboard COMMAND --help for each)")
     for name in COMMANDS:

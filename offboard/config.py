@@ -174,13 +174,23 @@ def load_yaml(path: str | Path) -> Any:
     try:
         text = p.read_text()
     except OSError as exc:
-        raise ConfigError(f"{p}: cannot read file ({exc.strerror})") from None
+        raise ConfigError(f"{p}: cannot read file ({exc.strerror}){_shipped_hint(p)}") from None
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark else "?"
         raise ConfigError(f"{p}: {where}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
+
+
+def _shipped_hint(p: Path) -> str:
+    """For a missing 'configs/...' path: where the shipped copy is (run from another folder than the checkout)."""
+    parts = p.parts
+    if p.exists() or p.is_absolute() or "configs" not in parts:
+        return ""
+    from .paths import bundled_config
+    shipped = bundled_config("/".join(parts[parts.index("configs") + 1:]))
+    return f"; the shipped file is {shipped}" if shipped.exists() else ""
 
 
 def load_settings(cls: type, data: Any, file: str | Path, prefix: str = "") -> Any:

@@ -14,3 +14,12 @@ def bundled_config(relative: str) -> Path:
         if candidate.exists():
             return candidate
     return Path("configs") / relative
+
+
+def package_version() -> str:
+    """The installed version of offboard-smcdo (both programs' --version)."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("offboard-smcdo")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
