@@ -69,6 +69,9 @@ def _px4_params(hover_thrust: float) -> list[Param]:
         Param("COM_DISARM_LAND", 2.0, REAL32, -1.0, 20.0, description="auto-disarm after landing, s (<=0 off)"),
         Param("COM_DISARM_PRFLT", 10.0, REAL32, -1.0, 20.0, description="auto-disarm without takeoff, s"),
         Param("MPC_THR_HOVER", round(hover_thrust, 4), REAL32, 0.1, 0.8, description="hover thrust, normalized"),
+        Param("MPC_THR_MIN", 0.12, REAL32, 0.05, 0.5, description="minimum collective thrust, normalized"),
+        Param("LNDMC_LOW_T_THR", 0.3, REAL32, 0.1, 0.9, description="land detector: low thrust = MPC_THR_MIN + "
+              "this * (MPC_THR_HOVER - MPC_THR_MIN)"),
         Param("MIS_TAKEOFF_ALT", 2.5, REAL32, 0.0, 100.0, description="takeoff altitude above home, m"),
         Param("MPC_TKO_SPEED", 1.5, REAL32, 0.1, 5.0, description="takeoff climb speed, m/s"),
         Param("MPC_LAND_SPEED", 0.7, REAL32, 0.1, 3.0, description="landing descent speed, m/s"),
@@ -77,8 +80,9 @@ def _px4_params(hover_thrust: float) -> list[Param]:
     ]
 
 
-def _ap_params() -> list[Param]:
+def _ap_params(hover_thrust: float) -> list[Param]:
     return [
+        Param("MOT_THST_HOVER", round(hover_thrust, 4), REAL32, 0.125, 0.6875, description="hover throttle"),
         Param("GUID_OPTIONS", 0, INT32, 0, 4095, description="bit 3 (8): SET_ATTITUDE_TARGET thrust is thrust"),
         Param("GUID_TIMEOUT", 3.0, REAL32, 0.1, 5.0, description="guided attitude/velocity target timeout, s"),
         Param("WPNAV_SPEED_UP", 250.0, REAL32, 10.0, 1000.0, description="climb rate at thrust 1, cm/s"),
@@ -189,7 +193,7 @@ class Commander:
         if not self.px4:
             for prm in params:
                 prm.visible = False
-            params = [q for q in params if q.name != "MOCK_PREARM_FAIL"] + _ap_params()
+            params = [q for q in params if q.name != "MOCK_PREARM_FAIL"] + _ap_params(hover)
         self.params = ParamTable(params, personality.int_params_bytewise)
         self.prearm_fail_reason = prearm_fail
         if prearm_fail:
@@ -444,8 +448,21 @@ class Commander:
         if self.failsafe is not None and t_s >= self._failsafe_action_t:
             self._failsafe_action(t_s)
 
+    def _low_thrust(self) -> bool:
+        """PX4's land detector's low-thrust condition: the collective thrust (normalized, MPC_THR_HOVER at m g) at
+        most MPC_THR_MIN + LNDMC_LOW_T_THR * (MPC_THR_HOVER - MPC_THR_MIN); motors off counts as low."""
+        if not self.armed or self._plant_off:
+            return True
+        p = self.params
+        hover, low = p["MPC_THR_HOVER"], p["MPC_THR_MIN"]
+        limit = low + p["LNDMC_LOW_T_THR"] * (hover - low)
+        plant = self.plant
+        return plant.last_thrust_n / (plant.vehicle.mass_kg * GRAVITY_M_S2) * hover <= limit
+
     def _update_landed(self, t_s: float, on_ground: bool) -> None:
-        if on_ground:
+        if on_ground and self.px4 and not self._low_thrust():
+            self._ground_time = 0.0      # PX4: ground contact needs low thrust (a vehicle pushing up is not landed)
+        elif on_ground:
             self._ground_time += TICK_S
         else:
             self._ground_time = 0.0

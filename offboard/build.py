@@ -55,6 +55,12 @@ def build_controller(vehicle: VehicleSettings, ctrl: ControllerSettings, law: st
                                  output, al.attitude_filter_rad_s, loop)
 
 
+def mission_controller(mission, hover_thrust: float) -> SlidingModeController:
+    """The controller a mission flies (its law and output) with the given hover thrust."""
+    ms = mission.file
+    return build_controller(mission.vehicle, mission.controller, ms.law, ms.output, hover_thrust=hover_thrust)
+
+
 def build_trajectory(ts: TrajectorySettings, file: str | Path, duration_s: float | None = None
                      ) -> trajectories.Trajectory:
     """The trajectory of a settings block; a wrong combination becomes a ConfigError naming file and key."""

@@ -33,14 +33,14 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from .control.law import SlidingModeController
 from .control.types import VehicleState
-from .flight_core import (DONE, EXIT_FAILED, EXIT_HANDOVER, EXIT_OK, EXIT_SIGINT, EXIT_SIGTERM, FLYING, HANDOVER,
-                          LAND, LANDED_ON_GROUND, PRESTREAM, STREAMING, TAKEOFF, TRACK, FlightCore, FlightPlan,
-                          LatencyEstimator, StateAssembler, StateCheck, TickResult)
+from .flight_core import (AP_TAKEOFF, APPROACH, DONE, EXIT_FAILED, EXIT_HANDOVER, EXIT_OK, EXIT_SIGINT,
+                          EXIT_SIGTERM, FLYING, HANDOVER, LAND, LANDED_ON_GROUND, PRESTREAM, STREAMING, TAKEOFF,
+                          TRACK, FlightCore, FlightPlan, LatencyEstimator, StateAssembler, StateCheck, TickResult)
 from .flightlog import (NUMERIC_COLUMNS, T_D_HAT, T_D_TRUE, T_POS, T_REF, T_T, T_YAW, T_YAW_REF, TRACK_COLUMNS,
                         FlightLog, tick_scalars, tick_values, warm_up)
 from .frames import quat_to_euler, quat_to_euler_tuple
 from .link.autopilots import Autopilot, ArduPilot, AP_GUIDED, AP_GUIDED_NOGPS, GUID_OPTIONS_THRUST_BIT, \
-    detect, result_name
+    detect, hover_thrust_param, landed_state_name, result_name, takeoff_command
 from .link.transport import LinkError, MavlinkLink, parse_url
 from .mavcodec import wire_index
 from .mavsign import message_ids
@@ -81,6 +81,7 @@ class FlightResult:
     link: dict = field(default_factory=dict)
     log_path: str = ""
     rows: int = 0
+    landing: dict = field(default_factory=dict)    # after disarm: tilt_deg, upright, landed_state
 
 
 class _Track:
@@ -175,6 +176,10 @@ class FlightRunner:
         self.t0_wall = time.monotonic()
         self._loop: Optional[asyncio.AbstractEventLoop] = None
         self._signal: Optional[int] = None
+        self._guid_options_orig: Optional[int] = None  # ArduPilot GUID_OPTIONS before we changed it (restored)
+        self._land_requested = False                   # the autopilot was asked to Land (after a failure too)
+        self._we_armed = False                         # we armed the vehicle (so we land it on a failure)
+        self.landing: dict = {}
 
     # --- message intake -------------------------------------------------------------------------------------
 
@@ -656,6 +661,28 @@ class FlightRunner:
         if self.armed:
             raise FlightError("the vehicle is already armed: land and disarm it before starting a mission")
         self.last_state = st
+        if ms.hover_thrust is None:
+            await self._hover_thrust_from_autopilot()
+
+    async def _hover_thrust_from_autopilot(self) -> None:
+        """The mission sets no hover thrust: take the autopilot's (MPC_THR_HOVER / MOT_THST_HOVER); without an
+        answer (or a value outside 0.05..0.9) keep the vehicle file's and say so."""
+        name = hover_thrust_param(self.autopilot)
+        try:
+            value = float(await self.read_param(name))
+        except FlightError:
+            self.say(f"offboard: warning: the autopilot did not answer {name}; hover thrust {self.hover_thrust:.3f} "
+                     f"from the vehicle file")
+            return
+        if not (math.isfinite(value) and 0.05 <= value <= 0.9):
+            self.say(f"offboard: warning: {name} = {value:g} is outside 0.05..0.9; hover thrust "
+                     f"{self.hover_thrust:.3f} from the vehicle file")
+            return
+        from .build import mission_controller
+        self.hover_thrust = value
+        self.controller = mission_controller(self.mission, value)
+        self.core.controller, self.core.hover_thrust = self.controller, value
+        self.say(f"offboard: hover thrust {value:.3f} from the autopilot's {name}")
 
     async def _mission(self) -> None:
         ms = self.ms
@@ -671,31 +698,64 @@ class FlightRunner:
             await asyncio.wait_for(prestreamed, ms.timeouts.prestream_s + ms.timeouts.telemetry_s + 5.0)
         except asyncio.TimeoutError:
             raise FlightError("pre-stream: the autopilot's clock does not advance") from None
+        self._preflight_check(self.last_state)
         self.say(f"offboard: streaming setpoints; switching to {ap.offboard_mode_name}")
         await self.command(ap.set_offboard(), f"switching to {ap.offboard_mode_name}")
         await self.wait_heartbeat(lambda m: ap.in_offboard(m.custom_mode), f"switching to {ap.offboard_mode_name}",
                                   ms.timeouts.mode_s)
         self.offboard_seen = True
-        await self.command(ap.arm(), "arming")
-        await self.wait_heartbeat(lambda m: m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED, "arming",
-                                  ms.timeouts.mode_s)
+        ap_takeoff = isinstance(ap, ArduPilot) and ms.ardupilot.takeoff == "autopilot"
+        if ap_takeoff:
+            core.enter(AP_TAKEOFF, self.last_state.t_s)     # no attitude setpoints from now until in the air
+        await self._arm()
         st = self.last_state
         self.controller.reset()
         yaw = float(quat_to_euler(st.quaternion)[2])
-        self.plan.start_takeoff(st.position_ned_m, yaw)
-        took_off, tracked, landed = (self._phase_event(p) for p in (TAKEOFF, TRACK, LAND))
+        if ap_takeoff:
+            home = st.position_ned_m.copy()
+            st = await self._autopilot_takeoff(home)
+            self.controller.reset()
+            self.plan.start_takeoff(st.position_ned_m, float(quat_to_euler(st.quaternion)[2]), home_ned=home)
+        else:
+            self.plan.start_takeoff(st.position_ned_m, yaw)
+        took_off, tracked = self._phase_event(TAKEOFF), self._phase_event(TRACK)
         core.enter(TAKEOFF, st.t_s)
-        self.say(f"offboard: armed; taking off to the trajectory start ({self.plan.takeoff_s:.1f} s)")
+        self.say(f"offboard: {'in the air' if ap_takeoff else 'armed'}; taking off to the trajectory start "
+                 f"({self.plan.takeoff_s:.1f} s)")
         await took_off
         self.say(f"offboard: tracking the trajectory for {ms.duration_s:g} s")
         await tracked
-        if ms.landing.mode == "autopilot":
+        await self._land()
+
+    async def _land(self) -> None:
+        """After tracking: the mission's landing.mode; every timeout on the way down asks the autopilot to Land."""
+        ms, core = self.ms, self.core
+        mode = ms.landing.mode
+        if mode == "autopilot":
             self.say("offboard: tracking done; handing over to the autopilot's Land")
             await self._autopilot_land("landing")
             return
-        self.say("offboard: tracking done; descending")
-        await asyncio.wait_for(landed, ms.landing.timeout_s)
-        self.say("offboard: on the ground; disarming")
+        limit = ms.landing.timeout_s
+        if mode == "descend_then_autopilot":
+            approached = self._phase_event(APPROACH)
+            self.say(f"offboard: tracking done; descending to {ms.landing.approach_height_m:g} m, then the "
+                     f"autopilot's Land")
+            try:
+                await asyncio.wait_for(approached, limit)
+            except asyncio.TimeoutError:
+                self.say(f"offboard: the descent did not reach {ms.landing.approach_height_m:g} m within {limit:g} s")
+            await self._autopilot_land("landing")
+            return
+        landed = self._phase_event(LAND)
+        self.say(f"offboard: tracking done; descending until the autopilot reports the vehicle on the ground")
+        try:
+            await asyncio.wait_for(landed, limit)
+        except asyncio.TimeoutError:
+            self.say(f"offboard: the autopilot did not report the vehicle on the ground within {limit:g} s "
+                     f"(landed state {landed_state_name(core.landed_state)}); handing over to its Land")
+            await self._autopilot_land("landing")
+            return
+        self.say("offboard: the autopilot reports the vehicle on the ground; disarming")
         try:
             await self._disarm_on_ground()
         except FlightError as exc:
@@ -704,28 +764,75 @@ class FlightRunner:
             return
         core.enter(DONE, self.last_state.t_s)
 
+    def _preflight_check(self, st: VehicleState) -> None:
+        """Before arming: the vehicle must stand level and still (a tipped-over vehicle must never be armed)."""
+        to = self.ms.takeoff
+        tilt = _tilt_deg(st.quaternion)
+        speed = float(np.linalg.norm(st.velocity_ned_m_s))
+        rate = math.degrees(float(np.max(np.abs(st.rates_frd_rad_s))))
+        if tilt > to.level_tilt_deg:
+            raise FlightError(f"not arming: the vehicle is not level (tilt {tilt:.1f} deg, limit "
+                              f"takeoff.level_tilt_deg {to.level_tilt_deg:g}); set it upright on level ground "
+                              f"(a simulator: restart it)")
+        if speed > to.still_speed_m_s or rate > to.still_rate_deg_s:
+            raise FlightError(f"not arming: the vehicle is not still (speed {speed:.2f} m/s, body rate {rate:.1f} "
+                              f"deg/s; limits takeoff.still_speed_m_s {to.still_speed_m_s:g}, "
+                              f"takeoff.still_rate_deg_s {to.still_rate_deg_s:g})")
+
+    async def _arm(self) -> None:
+        """Arm; a refusal names the autopilot's reason (and what to do about ArduPilot's internal errors)."""
+        try:
+            await self.command(self.autopilot.arm(), "arming")
+        except FlightError as exc:
+            text = str(exc)
+            if "internal error" in text.lower():
+                text += ("; ArduPilot's internal errors (0x100000 flow_of_ctrl: left by an earlier thrust-driven "
+                         "take-off in GUIDED on 4.5.x) clear only when the autopilot reboots: reboot it, and keep "
+                         "ardupilot.takeoff: autopilot so it does not recur")
+            elif "(" not in text:
+                text += " (no reason given: see the autopilot's pre-arm messages, e.g. in QGroundControl)"
+            raise FlightError(text) from None
+        self._we_armed = True       # from the request on: a lost ACK may still have armed it
+        await self.wait_heartbeat(lambda m: m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED, "arming",
+                                  self.ms.timeouts.mode_s)
+
+    async def _autopilot_takeoff(self, home_ned: np.ndarray) -> VehicleState:
+        """ArduPilot: NAV_TAKEOFF in GUIDED to the trajectory's start altitude; returns the state once the
+        vehicle is there and has stopped climbing (our attitude control takes over from it)."""
+        ms = self.ms
+        start = self.plan.trajectory.sample_tuple(0.0)[0]
+        alt = max(-float(start[2]), ms.takeoff.liftoff_height_m * 2.0)
+        self.say(f"offboard: armed; the autopilot takes off to {alt:.2f} m")
+        await self.command(takeoff_command(alt), "take-off (NAV_TAKEOFF)")
+        limit = ms.timeouts.mode_s + alt / 0.3 + 10.0
+        t_end = time.monotonic() + limit
+        while time.monotonic() < t_end:
+            st = self.last_state
+            height = float(home_ned[2] - st.position_ned_m[2])
+            if height >= alt - 0.1 and abs(float(st.velocity_ned_m_s[2])) < 0.15:
+                return st
+            await asyncio.sleep(0.05)
+        raise FlightError(f"take-off: the autopilot did not reach {alt:.2f} m within {limit:.0f} s "
+                          f"(height {float(home_ned[2] - self.last_state.position_ned_m[2]):.2f} m)")
+
     async def _disarm_on_ground(self) -> None:
-        """Idle thrust until the autopilot's land detector says ON_GROUND (or 1 s if it reports no landed
-        state), then disarm; a refusal is retried until landing.timeout_s."""
-        ms, core = self.ms, self.core
-        t_touch = time.monotonic()
-        deadline = t_touch + ms.landing.timeout_s
+        """The autopilot's land detector says ON_GROUND (idle thrust is streaming): disarm; a refusal is retried
+        until landing.timeout_s. The autopilot may disarm by itself first (PX4 COM_DISARM_LAND)."""
+        ms = self.ms
+        deadline = time.monotonic() + ms.landing.timeout_s
         last_exc: Optional[FlightError] = None
         while time.monotonic() < deadline:
-            no_state = core.landed_state == mavlink.MAV_LANDED_STATE_UNDEFINED and time.monotonic() - t_touch > 1.0
-            if core.landed_state == LANDED_ON_GROUND or no_state:
-                try:
-                    await self.command(self.autopilot.disarm(), "disarming")
-                    await self.wait_heartbeat(lambda m: not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
-                                              "disarming", ms.timeouts.mode_s)
-                    return
-                except FlightError as exc:
-                    last_exc = exc
-                    await asyncio.sleep(0.5)
-                    continue
-            await asyncio.sleep(0.05)
-        raise last_exc or FlightError(f"disarming: the autopilot did not report the vehicle on the ground within "
-                                      f"{ms.landing.timeout_s:g} s")
+            if not self.armed:
+                return
+            try:
+                await self.command(self.autopilot.disarm(), "disarming")
+                await self.wait_heartbeat(lambda m: not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
+                                          "disarming", ms.timeouts.mode_s)
+                return
+            except FlightError as exc:
+                last_exc = exc
+                await asyncio.sleep(0.5)
+        raise last_exc or FlightError(f"disarming: not confirmed within {ms.landing.timeout_s:g} s")
 
     async def _ardupilot_guid_options(self) -> None:
         value = int(await self.read_param("GUID_OPTIONS"))
@@ -736,15 +843,35 @@ class FlightRunner:
                               f"read as a climb rate; set GUID_OPTIONS to {value | 8} or ardupilot.set_guid_options: "
                               f"true")
         new = await self.write_param("GUID_OPTIONS", value | GUID_OPTIONS_THRUST_BIT, mavlink.MAV_PARAM_TYPE_INT32)
+        self._guid_options_orig = value
         if not int(new) & GUID_OPTIONS_THRUST_BIT:
             raise FlightError(f"ArduPilot refused GUID_OPTIONS = {value | 8} (reads back {int(new)})")
-        self.say(f"offboard: set GUID_OPTIONS = {int(new)} (thrust-as-thrust)")
+        self.say(f"offboard: set GUID_OPTIONS = {int(new)} (thrust-as-thrust; restored to {value} at the end)")
+
+    async def _restore_guid_options(self) -> None:
+        """Put GUID_OPTIONS back as we found it, unless the vehicle is still armed in GUIDED (there the bit
+        decides what the thrust field means)."""
+        orig = self._guid_options_orig
+        if orig is None or self.autopilot is None:
+            return
+        if self.armed and self.autopilot.in_offboard(self.custom_mode):
+            self.say(f"offboard: warning: GUID_OPTIONS left at {orig | 8} (still armed in GUIDED); set it back to "
+                     f"{orig} after landing")
+            return
+        try:
+            back = await self.write_param("GUID_OPTIONS", orig, mavlink.MAV_PARAM_TYPE_INT32)
+        except FlightError as exc:
+            self.say(f"offboard: warning: GUID_OPTIONS not restored to {orig}: {exc}")
+            return
+        self._guid_options_orig = None
+        self.say(f"offboard: GUID_OPTIONS restored to {int(back)}")
 
     async def _autopilot_land(self, what: str) -> None:
         """Stop streaming, command Land, wait (logging) until disarmed."""
         core = self.core
         core.enter(HANDOVER, self.last_state.t_s if self.last_state else 0.0)
         self.controller.reset()
+        self._land_requested = True
         await self.command(self.autopilot.set_land(), f"{what}: switching to Land")
         await self.wait_heartbeat(lambda m: not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
                                   f"{what}: landed and disarmed", self.ms.landing.timeout_s)
@@ -757,28 +884,38 @@ class FlightRunner:
         code, message = EXIT_OK, "flight complete: landed and disarmed"
         try:
             try:
-                await self.link.open()
-            except LinkError as exc:
-                raise FlightError(str(exc)) from None
-            tasks.append(asyncio.ensure_future(self._heartbeats()))
-            if self.install_signals:
-                for sig in (signal.SIGINT, signal.SIGTERM):
-                    loop.add_signal_handler(sig, self._on_signal, sig)
-            await self._race(self._connect())
-            self.log = FlightLog(self.log_path)
-            tasks.append(asyncio.ensure_future(self._watchdog()))
-            await self._race(self._mission())
-        except FlightError as exc:
-            code, message = exc.code, str(exc)
-            if code in (EXIT_SIGINT, EXIT_SIGTERM) and self._signal is not None:
-                message = await self._land_after_signal(message)
-            elif code == EXIT_HANDOVER:
-                message = await self._watch_after_handover(message)
-        except Exception as exc:      # a bug: still hand over and close the log
-            code, message = EXIT_FAILED, f"internal error: {exc!r}"
-            self._handover(message, EXIT_FAILED)
-            import traceback
-            traceback.print_exc()
+                try:
+                    await self.link.open()
+                except LinkError as exc:
+                    raise FlightError(str(exc)) from None
+                tasks.append(asyncio.ensure_future(self._heartbeats()))
+                if self.install_signals:
+                    for sig in (signal.SIGINT, signal.SIGTERM):
+                        loop.add_signal_handler(sig, self._on_signal, sig)
+                await self._race(self._connect())
+                self.log = FlightLog(self.log_path)
+                tasks.append(asyncio.ensure_future(self._watchdog()))
+                await self._race(self._mission())
+            except FlightError as exc:
+                code, message = exc.code, str(exc)
+                if code in (EXIT_SIGINT, EXIT_SIGTERM) and self._signal is not None:
+                    message = await self._land_after_signal(message)
+                elif code == EXIT_HANDOVER:
+                    message = await self._watch_after_handover(message)
+                elif self.armed and self._we_armed:
+                    message = await self._land_after_failure(message)
+            except Exception as exc:      # a bug: still hand over (asking for Land in the air) and close the log
+                code, message = EXIT_FAILED, f"internal error: {exc!r}"
+                import traceback
+                traceback.print_exc()
+                if self.armed and self._we_armed:
+                    message = await self._land_after_failure(message)
+                else:
+                    self._handover(message, EXIT_FAILED)
+            if self._we_armed and not self.armed and self.last_state is not None:
+                code, message = await self._after_disarm(code, message)
+            if self._guid_options_orig is not None:
+                await self._restore_guid_options()
         finally:
             if self.core is not None and self.core.phase in STREAMING:
                 self.core.enter(HANDOVER, self.last_state.t_s if self.last_state else 0.0)
@@ -799,7 +936,8 @@ class FlightRunner:
         link["bad_samples"], link["stale_samples"] = self.bad_samples, self.stale_samples
         link["latency_s"] = self.latency.estimate_s
         link["timesync_replies"], link["timesync_ignored"] = self.latency.replies, self.latency.ignored
-        return FlightResult(code, message, series, link, self.log_path, self.log.rows if self.log else 0)
+        return FlightResult(code, message, series, link, self.log_path, self.log.rows if self.log else 0,
+                            self.landing)
 
     def _save_signing(self) -> None:
         """Persist the signing timestamp (a restart must never look like a replay)."""
@@ -824,6 +962,52 @@ class FlightRunner:
             pass
         raise self._abort.result()
 
+    async def _land_after_failure(self, message: str) -> str:
+        """A step failed while armed: stop our setpoints, ask the autopilot to Land (once) and wait until it has
+        disarmed (landing.timeout_s); the message then says what happened."""
+        core = self.core
+        if core is not None and core.phase not in (HANDOVER, DONE):
+            core.enter(HANDOVER, self.last_state.t_s if self.last_state else 0.0)
+            self._outbox.clear()
+            self.controller.reset()
+            if self.last_state is not None:
+                self._log_row(self.last_state, TickResult(), event=f"handover: {message}")
+        if self.autopilot is None:
+            return message
+        if not self._land_requested:
+            self._land_requested = True
+            self.say(f"offboard: {message}; asking the autopilot to Land")
+            try:
+                await self.command(self.autopilot.set_land(), "switching to Land")
+            except FlightError as exc:
+                self.say(f"offboard: {exc}")
+        limit = self.ms.landing.timeout_s
+        t_end = time.monotonic() + limit
+        while self.armed and time.monotonic() < t_end:
+            await asyncio.sleep(0.05)
+        mode = self.autopilot.mode_name(self.custom_mode)
+        if self.armed:
+            return f"{message}; the vehicle is still armed in {mode} after {limit:g} s"
+        return f"{message}; then the autopilot ({mode}) landed and disarmed the vehicle"
+
+    async def _after_disarm(self, code: int, message: str) -> tuple[int, str]:
+        """Disarmed: the attitude a moment later (fresh state samples) goes into `landing`; a vehicle that is not
+        upright turns a success into a failure, and the message says so."""
+        await asyncio.sleep(0.5)
+        st = self.last_state
+        tilt = _tilt_deg(st.quaternion)
+        limit = self.ms.landing.upright_tilt_deg
+        ls = self.core.landed_state
+        self.landing = {"tilt_deg": round(tilt, 2), "upright": tilt <= limit, "upright_limit_deg": limit,
+                        "landed_state": landed_state_name(ls)}
+        self.say(f"offboard: after disarm: tilt {tilt:.1f} deg ({'upright' if tilt <= limit else 'NOT UPRIGHT'}), "
+                 f"landed state {landed_state_name(ls)}")
+        if tilt > limit:
+            message = f"{message}; but the vehicle is not upright after disarm: tilt {tilt:.0f} deg (limit {limit:g})"
+            if code == EXIT_OK:
+                code = EXIT_FAILED
+        return code, message
+
     async def _land_after_signal(self, message: str) -> str:
         """Ctrl-C / SIGTERM: if flying, ask the autopilot to Land and wait until it has disarmed."""
         core = self.core
@@ -837,3 +1021,9 @@ class FlightRunner:
         except FlightError as exc:
             return f"{message}: {exc}"
         return message.replace(": landing", ": landed by the autopilot and disarmed")
+
+
+def _tilt_deg(q) -> float:
+    """Angle between body z and world z (deg) of a unit quaternion (w, x, y, z)."""
+    _, x, y, _ = (float(v) for v in q)
+    return math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y)))))

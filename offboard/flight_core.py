@@ -29,7 +29,9 @@ from .trajectory import Sample, Waypoints, min_jerk, reference
 # phases; the ones in which we stream setpoints:
 PRESTREAM, TAKEOFF, TRACK, LAND, TOUCHDOWN = "prestream", "takeoff", "track", "land", "touchdown"
 CONNECT, DONE, HANDOVER = "connect", "done", "handover"
-STREAMING = (PRESTREAM, TAKEOFF, TRACK, LAND, TOUCHDOWN)
+AP_TAKEOFF = "autopilot_takeoff"     # the autopilot's own take-off (ArduPilot NAV_TAKEOFF): we send nothing
+APPROACH = "approach"                # phase_done of LAND when the descent reached the hand-over height
+STREAMING = (PRESTREAM, AP_TAKEOFF, TAKEOFF, TRACK, LAND, TOUCHDOWN)
 FLYING = (TAKEOFF, TRACK, LAND)
 
 EXIT_OK, EXIT_FAILED, EXIT_HANDOVER, EXIT_SIGINT, EXIT_SIGTERM = 0, 1, 3, 130, 143
@@ -301,10 +303,11 @@ class FlightPlan:
     """The reference of each phase, NED relative to the take-off point `home_ned` (set at arming).
 
     Take-off: min-jerk legs straight up to the start altitude, then across to the trajectory's start, then a hover
-    of settle_s. Track: the trajectory. Land: min-jerk descent from where tracking ended to 0.3 m below the
-    take-off point (pressing into the ground, so thrust falls to its minimum at touchdown)."""
-
-    GROUND_PRESS_M = 0.3
+    of settle_s. Track: the trajectory. Land: a min-jerk descent from where tracking ended to
+    landing.approach_height_m above the take-off point, then (mode descend) a descent at landing.touchdown_speed_m_s
+    that goes on until the autopilot reports the vehicle on the ground; its reference runs at most
+    landing.max_lead_m below the vehicle, so on the ground the thrust falls (the land detector's cue) but in the air
+    it never asks for a fall."""
 
     def __init__(self, trajectory, duration_s: float, takeoff, landing) -> None:
         self.trajectory = trajectory
@@ -316,6 +319,7 @@ class FlightPlan:
         self._landing: Optional[Waypoints] = None
         self.takeoff_s = 0.0
         self.landing_s = 0.0
+        self._approach_end: tuple = (0.0, 0.0, 0.0)
 
     @property
     def home(self) -> np.ndarray:
@@ -328,11 +332,13 @@ class FlightPlan:
         self.home_tuple: tuple = tuple(self._home_ned.tolist())        # the same as floats
         self.version += 1
 
-    def start_takeoff(self, position_ned: np.ndarray, yaw_rad: float) -> None:
-        """Arming point = home; legs up to the start altitude, then across to the start."""
-        self.home = np.array(position_ned, dtype=float)
+    def start_takeoff(self, position_ned: np.ndarray, yaw_rad: float, home_ned: Optional[np.ndarray] = None) -> None:
+        """Home = `home_ned` (default: position_ned, the arming point); legs from position_ned up to the start
+        altitude, then across to the start (from the air after the autopilot's own take-off: the legs start
+        there)."""
+        self.home = np.array(position_ned if home_ned is None else home_ned, dtype=float)
         start = self.track_reference(0.0)
-        p0 = self.home
+        p0 = np.array(position_ned, dtype=float)
         p1 = np.array([p0[0], p0[1], start.position_ned_m[2]])
         ts = self.takeoff_settings
         a = ts.max_acceleration_m_s2
@@ -368,15 +374,37 @@ class FlightPlan:
         return (x + hx, y + hy, z + hz), v, a, yaw, yaw_rate, yaw_acc
 
     def start_landing(self, position_ned: np.ndarray, yaw_rad: float) -> None:
+        """The descent from position_ned (where tracking ended) to approach_height_m above home (no leg if it is
+        lower already)."""
+        ls = self.landing_settings
         p0 = np.array(position_ned, dtype=float)
-        p1 = np.array([p0[0], p0[1], self.home[2] + self.GROUND_PRESS_M])
-        speed = leg_speed(p0, p1, self.landing_settings.descent_speed_m_s, self.takeoff_settings.max_acceleration_m_s2)
+        z1 = max(float(self.home[2]) - ls.approach_height_m, float(p0[2]))       # NED: the lower of the two
+        p1 = np.array([p0[0], p0[1], z1])
+        speed = leg_speed(p0, p1, ls.descent_speed_m_s, self.takeoff_settings.max_acceleration_m_s2)
         self._landing = Waypoints([p0, p1], speed, 0.0, yaw_rad)
-        self.landing_s = self._landing.duration_s
+        self.landing_s = self._landing.duration_s if float(np.linalg.norm(p1 - p0)) > 1e-6 else 0.0
+        self._approach_end = tuple(p1.tolist())
+        self._landing_yaw = yaw_rad
         self.version += 1
 
-    def landing_reference(self, t_s: float) -> Reference:
-        return self._landing.sample(t_s)
+    def landing_reference(self, t_s: float, z_now_m: Optional[float] = None) -> Reference:
+        """t_s into the landing: the approach leg, then the final descent at touchdown_speed_m_s (started with the
+        take-off legs' acceleration), at most max_lead_m below z_now_m (the vehicle's NED z) when given."""
+        if t_s <= self.landing_s:
+            return self._landing.sample(t_s)
+        ls = self.landing_settings
+        tf = t_s - self.landing_s
+        v, a = ls.touchdown_speed_m_s, self.takeoff_settings.max_acceleration_m_s2
+        t_ramp = v / a
+        if tf < t_ramp:
+            dz, vz, az = 0.5 * a * tf * tf, a * tf, a
+        else:
+            dz, vz, az = 0.5 * a * t_ramp * t_ramp + v * (tf - t_ramp), v, 0.0
+        x, y, z1 = self._approach_end
+        z = z1 + dz
+        if z_now_m is not None and z > z_now_m + ls.max_lead_m:
+            z = z_now_m + ls.max_lead_m
+        return reference(((x, y, z), (0.0, 0.0, vz), (0.0, 0.0, az), self._landing_yaw, 0.0, 0.0))
 
 
 @dataclass(slots=True)
@@ -412,6 +440,9 @@ class FlightCore:
         self.t_track = math.nan
         self.on_ground = True
         self.landed_state = 0
+        self.approached = False              # the descent reached landing.approach_height_m (mode with hand-over)
+        self.ground_contact = False          # landing: the vehicle stopped descending below its reference
+        self._contact_since: Optional[float] = None
         self._max_torque = np.asarray(mission.vehicle.max_torque_frd_n_m)
         self._gain = np.asarray(self.ms.rates_gain_per_s)
         self.last_message = None             # the last setpoint sent for a good sample (held on bad ones)
@@ -461,6 +492,28 @@ class FlightCore:
             msg = self._attitude_message(t_ms, q, 0.0)
             sp = q + (0.0,) + _NAN6
         return TickResult(message=msg, setpoint=sp)
+
+    GROUND_LEAD_M = 0.15           # reference this far below the vehicle ...
+    GROUND_VZ_M_S = 0.1            # ... while it descends slower than this ...
+    GROUND_CONTACT_S = 0.2         # ... for this long: ground contact
+    GROUND_RELEASE_VZ_M_S = 0.3    # descending faster than this again: no contact (it was not the ground)
+
+    def _update_ground_contact(self, t_s: float, state: VehicleState, ref: Reference) -> None:
+        """Ground contact during the landing (our cue for a level attitude; touchdown itself is the autopilot's
+        landed state): the reference runs below the vehicle and the vehicle does not follow it down."""
+        vz = state.velocity_ned_m_s.item(2)
+        lead = ref.position_ned_m.item(2) - state.position_ned_m.item(2)
+        if self.ground_contact:
+            if vz > self.GROUND_RELEASE_VZ_M_S:
+                self.ground_contact, self._contact_since = False, None
+            return
+        if lead > self.GROUND_LEAD_M and vz < self.GROUND_VZ_M_S:
+            if self._contact_since is None:
+                self._contact_since = t_s
+            elif t_s - self._contact_since >= self.GROUND_CONTACT_S:
+                self.ground_contact = True
+        else:
+            self._contact_since = None
 
     def _attitude_message(self, t_ms: int, q: tuple, thrust: float):
         """The attitude setpoint message: one object, refilled tick after tick (it is packed on send)."""
@@ -524,6 +577,8 @@ class FlightCore:
             # connecting: answer with the idle setpoint (a lockstep autopilot's clock moves only on answers;
             # outside OFFBOARD / GUIDED the autopilot does not fly on it)
             return self.idle_setpoint(state) if ph == CONNECT else TickResult()
+        if ph == AP_TAKEOFF:
+            return TickResult()              # the autopilot's own take-off: no setpoints until it is done
         if ph == PRESTREAM or ph == TOUCHDOWN:
             res = self.idle_setpoint(state)
             if ph == PRESTREAM and not self.prestream_done and t - self.prestream_t0 >= self.ms.timeouts.prestream_s:
@@ -551,24 +606,33 @@ class FlightCore:
                 self.t_track = tau
         if ph == LAND:
             self.t_track = math.nan
-            height = home_z - state.position_ned_m.item(2)
-            landed = self.landed_state == LANDED_ON_GROUND or (
-                tau >= plan.landing_s * 0.5 and height < 0.05 and float(np.linalg.norm(
-                    state.velocity_ned_m_s)) < 0.1)
-            if landed and tau > 0.5:
+            # touchdown only from the autopilot's land detector (never from our height estimate): then idle
+            if self.landed_state == LANDED_ON_GROUND and tau > 0.5:
                 self.enter(TOUCHDOWN, t)
                 res = self.idle_setpoint(state)
                 res.phase_done = LAND
                 return res
-            ref = self._reference(LAND, tau)
+            if self.ms.landing.mode == "descend_then_autopilot" and tau >= plan.landing_s and not self.approached:
+                self.approached = True        # at the hand-over height: the runner asks for the autopilot's Land
+                done = APPROACH
+            ref = plan.landing_reference(tau, state.position_ned_m.item(2)) \
+                if tau > plan.landing_s else self._reference(LAND, tau)
+            self._update_ground_contact(t, state, ref)
         res = TickResult(None, ref, None, (), None, done, False, None, ph)
-        if ph != TRACK and home_z - state.position_ned_m.item(2) < self.ms.takeoff.liftoff_height_m:
-            self.controller.reset()        # observer held at zero near the ground (no ground-reaction learning)
+        if ph == TAKEOFF and home_z - state.position_ned_m.item(2) < self.ms.takeoff.liftoff_height_m:
+            # observer held at zero near the ground before lift-off (no ground-reaction learning); on the way down
+            # it keeps its estimate (wind, hover-thrust error) and on the ground it lowers the thrust further
+            self.controller.reset()
         out = self.controller.update(t, state, ref)
         res.out = out
         t_ms = int(round(t * 1000))
         thrust = out.thrust_normalized
         output = self._output
+        if self.ground_contact and ph == LAND:
+            # on the ground: level attitude at the current heading (as PX4 zeroes the horizontal thrust on ground
+            # contact), so a horizontal error never tips the vehicle over on its legs; the thrust keeps falling
+            w, x, y, z = state.quaternion.tolist()
+            out._attitude_sp = tuple(euler_to_quat(0.0, 0.0, quat_to_euler_tuple(w, x, y, z)[2]).tolist())
         if output == "attitude":
             q = out.attitude_sp_tuple            # the output's float tuple (no array round trip)
             res.message = self._attitude_message(t_ms, q, thrust)

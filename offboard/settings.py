@@ -365,15 +365,39 @@ class TakeoffSettings:
     liftoff_height_m: float = spec("m", "height above the take-off point that counts as airborne (the observer "
                                    "is held at zero below it, so it does not learn the ground reaction)", 0.15,
                                    min=0.01, max=2.0)
+    level_tilt_deg: float = spec("deg", "largest tilt at which we arm (the vehicle must stand level)", 8.0,
+                                 min=0.5, max=45.0)
+    still_speed_m_s: float = spec("m/s", "largest speed at which we arm (the vehicle must stand still)", 0.3,
+                                  min=0.01, max=5.0)
+    still_rate_deg_s: float = spec("deg/s", "largest body rate at which we arm", 10.0, min=0.1, max=500.0)
 
 
 @dataclass(frozen=True, kw_only=True)
 class LandingSettings:
-    """After tracking: our own descent to the ground and disarm, or the autopilot's Land mode."""
-    mode: Literal["descend", "autopilot"] = spec(
-        "", "descend: our controller descends and we disarm on the ground; autopilot: hand over to Land", "descend")
-    descent_speed_m_s: float = spec("m/s", "mean descent speed", 0.5, min=0.05, max=3.0)
-    timeout_s: float = spec("s", "wall-clock limit for landing and disarm", 60.0, min=1.0, max=600.0)
+    """After tracking: our own descent until the autopilot's land detector says landed, the autopilot's Land mode,
+    or our descent to approach_height_m and then the autopilot's Land. Touchdown is never taken from our height
+    estimate: only the autopilot's landed state (EXTENDED_SYS_STATE) ends our descent, and zero thrust is sent
+    only after it. Any timeout on the way down asks the autopilot to Land."""
+    mode: Literal["descend", "autopilot", "descend_then_autopilot"] = spec(
+        "", "descend: our controller descends until the autopilot reports landed, then we disarm; autopilot: hand "
+        "over to the autopilot's Land right after tracking; descend_then_autopilot: our descent to "
+        "approach_height_m, then the autopilot's Land (ArduPilot 4.5's land detector is unreliable after an "
+        "attitude-controlled descent)", "descend")
+    descent_speed_m_s: float = spec("m/s", "mean speed of the descent from the trajectory's end to "
+                                    "approach_height_m", 0.5, min=0.05, max=3.0)
+    approach_height_m: float = spec("m", "height above the take-off point (our estimate) where the final descent "
+                                    "at touchdown_speed_m_s begins (descend) or the autopilot's Land takes over "
+                                    "(descend_then_autopilot)", 0.5, min=0.1, max=20.0)
+    touchdown_speed_m_s: float = spec("m/s", "speed of the final descent, held until the autopilot reports the "
+                                      "vehicle on the ground", 0.4, min=0.05, max=1.5)
+    max_lead_m: float = spec("m", "the final descent's reference runs at most this far below the vehicle: on the "
+                             "ground the lead grows to it and the thrust falls until the land detector triggers",
+                             2.5, min=0.1, max=10.0)
+    timeout_s: float = spec("s", "wall-clock limit from the end of tracking to the autopilot's landed state (and "
+                            "again to the disarm); on expiry the autopilot is asked to Land", 60.0, min=1.0,
+                            max=600.0)
+    upright_tilt_deg: float = spec("deg", "largest tilt after disarm that counts as upright (the summary says so "
+                                   "otherwise and the exit code is 1)", 10.0, min=1.0, max=90.0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -393,8 +417,12 @@ class TimeoutSettings:
 class ArduPilotSettings:
     """ArduPilot Copter specifics."""
     guided_mode: Literal["GUIDED", "GUIDED_NOGPS"] = spec("", "mode that takes SET_ATTITUDE_TARGET", "GUIDED")
-    set_guid_options: bool = spec("", "set GUID_OPTIONS bit 3 (thrust-as-thrust) if it is not set; false: refuse "
-                                  "to fly instead", True)
+    set_guid_options: bool = spec("", "set GUID_OPTIONS bit 3 (thrust-as-thrust) if it is not set (restored at the "
+                                  "end); false: refuse to fly instead", True)
+    takeoff: Literal["autopilot", "thrust"] = spec(
+        "", "autopilot: ArduPilot's own NAV_TAKEOFF in GUIDED to the trajectory's start altitude, then our attitude "
+        "control in the air (a thrust-driven take-off in GUIDED raises ArduPilot 4.5's internal error 0x100000, "
+        "which refuses the next arming until a reboot); thrust: our controller from the ground", "autopilot")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -441,8 +469,9 @@ class MissionSettings:
                                                           "auto")
     log_path: str = spec("", "flight log (CSV, one row per tick); relative to the working directory",
                          "logs/flight.csv")
-    hover_thrust: Optional[float] = spec("-", "normalized hover thrust (MPC_THR_HOVER / MOT_THST_HOVER); "
-                                         "default: the vehicle file's physical value", None, min=0.05, max=0.9)
+    hover_thrust: Optional[float] = spec("-", "normalized hover thrust; default: read from the autopilot "
+                                         "(PX4 MPC_THR_HOVER, ArduPilot MOT_THST_HOVER), else the vehicle file's "
+                                         "physical value", None, min=0.05, max=0.9)
     rates_gain_per_s: Vec3 = spec("1/s", "attitude error -> body rate gain of the 'rates' output",
                                   [6.5, 6.5, 2.8], min=0.1, max=50.0, shape=3)
     safety: SafetySettings = section(SafetySettings, "safety limits")

@@ -1,6 +1,7 @@
 # The paper's spiral on ArduPilot Copter (SITL or the mock with --autopilot ardupilot), GUIDED with GUID_OPTIONS bit 3.
-# Run: offboard fly configs/missions/spiral.yaml            (against `mock-autopilot --speed 1` or PX4 SITL)
-# Positions are NED relative to the take-off point; altitude_m is height above it.
+# Run: offboard fly configs/missions/spiral_ardupilot.yaml   (against `mock-autopilot --speed 1 --autopilot ardupilot`;
+#      ArduPilot SITL sends to 14640 with run-sitl: add --connect udpin://0.0.0.0:14640)
+# Positions are NED relative to the take-off point; altitude_m is height above it. Hover thrust: MOT_THST_HOVER.
 vehicle: ../vehicles/x500.yaml
 controller: ../controllers/paper_smc.yaml
 law: smc_do
@@ -31,8 +32,10 @@ takeoff:
   transit_speed_m_s: 0.8
   settle_s: 2.0
 landing:
-  mode: descend
-  descent_speed_m_s: 0.5
+  mode: descend_then_autopilot   # our descent to 0.5 m, then ArduPilot's LAND (its land detector is unreliable
+  descent_speed_m_s: 0.5         # after an attitude-controlled descent on 4.5.x)
+  approach_height_m: 0.5
 ardupilot:
   guided_mode: GUIDED
-  set_guid_options: true     # sets GUID_OPTIONS |= 8 (thrust-as-thrust) if needed; false refuses instead
+  set_guid_options: true     # sets GUID_OPTIONS |= 8 (thrust-as-thrust) if needed, restored at the end; false refuses
+  takeoff: autopilot         # NAV_TAKEOFF in GUIDED, then our attitude control in the air (avoids 4.5's 0x100000)

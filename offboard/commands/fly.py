@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from .. import aio
-from ..build import build_controller, build_trajectory, check_feasible, check_geofence
+from ..build import build_trajectory, check_feasible, check_geofence, mission_controller
 from ..config import ConfigError, resolve_path
 from ..flight import FlightResult, FlightRunner
 from ..flight_core import FLYING
@@ -57,10 +57,8 @@ def prepare(mission: Mission):
     if ms.output == "torque" and ms.autopilot != "auto":
         raise ConfigError(f"{mission.path}: output: 'torque' (SET_ACTUATOR_CONTROL_TARGET) is taken by the bundled "
                           f"mock only, not by {ms.autopilot}; allowed here: attitude, rates")
-    law_output = ms.output
     hover = ms.hover_thrust if ms.hover_thrust is not None else mission.vehicle.hover_thrust
-    ctrl = build_controller(mission.vehicle, mission.controller, ms.law, law_output, hover_thrust=hover)
-    return ctrl, traj, hover
+    return mission_controller(mission, hover), traj, hover
 
 
 def load_signing(mission: Mission, key_path: Optional[str] = None):

@@ -209,3 +209,16 @@ def hover_thrust_param(autopilot: Autopilot) -> str:
     """The parameter that holds the hover thrust."""
     return "MPC_THR_HOVER" if autopilot.name == "px4" else "MOT_THST_HOVER"
 
+
+
+def takeoff_command(altitude_m: float) -> Command:
+    """MAV_CMD_NAV_TAKEOFF to altitude_m above home (ArduPilot Copter in GUIDED, armed: param7 is relative)."""
+    return _cmd(mavlink.MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 0.0, float("nan"), 0.0, 0.0, float(altitude_m))
+
+
+LANDED_STATE_NAMES = {k: v.name.replace("MAV_LANDED_STATE_", "") for k, v in mavlink.enums["MAV_LANDED_STATE"].items()}
+
+
+def landed_state_name(landed_state: int) -> str:
+    """'ON_GROUND' for EXTENDED_SYS_STATE.landed_state 1, etc."""
+    return LANDED_STATE_NAMES.get(int(landed_state), f"landed state {landed_state}")
