@@ -137,11 +137,13 @@ def check_endpoint(ep: Endpoint, option: str = "--connect") -> None:
 
 
 def summary(result: FlightResult) -> Optional[dict]:
-    """The metrics of the tracked part (same keys as `offboard sim --json`) plus `link` counters."""
+    """The metrics of the tracked part (same keys as `offboard sim --json`) plus `link` counters and `landing`
+    (the attitude after disarm)."""
     if result.series is None or len(result.series.t_s) < 2:
         return None
     m = metrics(result.series)
     m["link"] = dict(result.link)
+    m["landing"] = dict(result.landing)      # after disarm: tilt_deg, upright, landed_state (empty if not disarmed)
     return m
 
 

@@ -148,6 +148,59 @@ def test_core_phases_follow_autopilot_time(core):
     assert res.phase_done == LAND and core.phase == TOUCHDOWN and res.message.thrust == 0.0
 
 
+def _to_landing(core, z_end=-1.0):
+    """A core that has just started landing from (2.5, 0, z_end) at t = 100 s."""
+    core.plan.start_takeoff(np.zeros(3), 0.0)
+    core.enter(TRACK, 100.0 - core.ms.duration_s)
+    core.tick(_state([2.5, 0, z_end], t=100.0))
+    assert core.phase == LAND
+    return 100.0
+
+
+def test_landing_never_touches_down_from_our_height_estimate(core):
+    """At (and below) the take-off height with the autopilot saying IN_AIR: still landing, thrust above zero."""
+    t0 = _to_landing(core)
+    core.landed_state = mav.MAV_LANDED_STATE_IN_AIR
+    for k in range(1, 300):
+        res = core.tick(_state([2.5, 0, 0.05], t=t0 + 0.02 * k))
+        assert core.phase == LAND and res.message.thrust > 0.0
+    core.landed_state = mav.MAV_LANDED_STATE_ON_GROUND
+    res = core.tick(_state([2.5, 0, 0.05], t=t0 + 7.0))
+    assert core.phase == TOUCHDOWN and res.message.thrust == 0.0 and res.phase_done == LAND
+
+
+def test_final_descent_runs_at_the_set_speed_at_most_max_lead_below(core):
+    plan, ls = core.plan, core.ms.landing
+    plan.home = np.zeros(3)
+    plan.start_landing(np.array([1.0, 0.0, -3.0]), 0.2)
+    end = plan.landing_reference(plan.landing_s)
+    assert end.position_ned_m[2] == pytest.approx(-ls.approach_height_m) and np.allclose(end.velocity_ned_m_s, 0)
+    r = plan.landing_reference(plan.landing_s + 3.0)
+    assert r.velocity_ned_m_s[2] == pytest.approx(ls.touchdown_speed_m_s) and r.yaw_rad == 0.2
+    assert r.position_ned_m[2] > end.position_ned_m[2] + 2.0 * ls.touchdown_speed_m_s
+    held = plan.landing_reference(plan.landing_s + 60.0, z_now_m=0.0)          # on the ground at z = 0
+    assert held.position_ned_m[2] == pytest.approx(ls.max_lead_m)
+    low = core.plan
+    low.start_landing(np.array([0.0, 0.0, -0.2]), 0.0)                         # below the approach height
+    assert low.landing_s == 0.0 and low.landing_reference(0.0).position_ned_m[2] == pytest.approx(-0.2)
+
+
+def test_ground_contact_levels_the_attitude(core):
+    """Reference below a vehicle that does not descend: level attitude (no tilt on the legs), thrust falling."""
+    t0 = _to_landing(core, z_end=-0.5)
+    core.landed_state = mav.MAV_LANDED_STATE_IN_AIR
+    thrusts = []
+    for k in range(1, 400):                  # the vehicle sits at 0.5 m to the side of the reference, on ground
+        res = core.tick(_state([2.5, 0.5, 0.0], t=t0 + 0.01 * k))
+        thrusts.append(res.message.thrust)
+    assert core.ground_contact
+    w, x, y, z = res.message.q
+    assert abs(x) < 1e-9 and abs(y) < 1e-9
+    assert thrusts[-1] < 0.5 * thrusts[0]
+    core.tick(_state([2.5, 0.5, 0.1], v=(0, 0, 0.5), t=t0 + 4.01))             # it was not the ground
+    assert not core.ground_contact
+
+
 def test_prepared_reference_is_the_ticks_own(core, monkeypatch):
     """prepare(t) computes the reference of a sample expected at t: the tick at t uses it (the same values as its
     own), a sample at another time or after a change of plan computes its own; breaches come from limits()."""
