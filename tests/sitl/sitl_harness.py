@@ -52,8 +52,9 @@ def _env_speed(name: str, default: float) -> float:
 
 
 def px4_speed() -> float:
-    """PX4's speed factor for the tests (`PX4_SITL_SPEED`, default 3)."""
-    return _env_speed("PX4_SITL_SPEED", 3.0)
+    """PX4's speed factor for the tests (`PX4_SITL_SPEED`, default 2: at 3 on a loaded 2-core machine PX4's own
+    streams stall for 0.1-0.2 s of its time now and then)."""
+    return _env_speed("PX4_SITL_SPEED", 2.0)
 
 
 def ardupilot_speed() -> float:

@@ -15,11 +15,16 @@ UPRIGHT_DEG = 10.0
 RMSE_BOUND_M = 0.6          # PX4 SIH measured 0.2-0.35 m (issue 12); a bound that catches a broken loop
 
 
-@pytest.mark.parametrize("wind_n_m_s", [0.0, 3.0], ids=["calm", "wind3n"])
-@pytest.mark.parametrize("law", ["smc", "smc_do"])
-def test_spiral_lands_upright(tmp_path, law, wind_n_m_s):
+CASES = [("spiral", law, wind) for law in ("smc", "smc_do") for wind in (0.0, 3.0)] + \
+        [("px4_sih", "smc_do", 0.0), ("px4_sih", "smc", 3.0)]     # the SIH mission: two of its four, for CI time
+
+
+@pytest.mark.parametrize("mission_name,law,wind_n_m_s", CASES,
+                         ids=[f"{m}-{law}-{'wind3n' if w else 'calm'}" for m, law, w in CASES])
+def test_spiral_lands_upright(tmp_path, mission_name, law, wind_n_m_s):
     build = px4_build()
-    mission = mission_variant(ROOT / "configs" / "missions" / "spiral.yaml", tmp_path, law=law)
+    src = ROOT / "configs" / "missions" / f"{mission_name}.yaml"
+    mission = mission_variant(src, tmp_path, law=law)
     with Px4Sitl(build, tmp_path / "px4", speed_factor=px4_speed(), wind_ned_m_s=(wind_n_m_s, 0.0, 0.0)) as px4:
         f = fly(mission, px4.connect, tmp_path, timeout_s=200.0)
         after = observe(f"udpin:0.0.0.0:{14540 + px4.instance}", 1.5)
