@@ -34,7 +34,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from .control.law import SlidingModeController
 from .control.types import VehicleState
 from .flight_core import (AP_TAKEOFF, APPROACH, DONE, EXIT_FAILED, EXIT_HANDOVER, EXIT_OK, EXIT_SIGINT,
-                          EXIT_SIGTERM, FLYING, HANDOVER, LAND, LANDED_ON_GROUND, PRESTREAM, STREAMING, TAKEOFF,
+                          EXIT_SIGTERM, FLYING, HANDOVER, LAND, PRESTREAM, STREAMING, TAKEOFF,
                           TRACK, FlightCore, FlightPlan, LatencyEstimator, StateAssembler, StateCheck, TickResult)
 from .flightlog import (NUMERIC_COLUMNS, T_D_HAT, T_D_TRUE, T_POS, T_REF, T_T, T_YAW, T_YAW_REF, TRACK_COLUMNS,
                         FlightLog, tick_scalars, tick_values, warm_up)
@@ -747,7 +747,7 @@ class FlightRunner:
             await self._autopilot_land("landing")
             return
         landed = self._phase_event(LAND)
-        self.say(f"offboard: tracking done; descending until the autopilot reports the vehicle on the ground")
+        self.say("offboard: tracking done; descending until the autopilot reports the vehicle on the ground")
         try:
             await asyncio.wait_for(landed, limit)
         except asyncio.TimeoutError:
