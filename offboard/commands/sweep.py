@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..build import LAWS
+from ..cluster import DEFAULT_CHUNK_RUNS, ClusterError, Job, Runner
 from ..config import ConfigError
 from ..settings import load_scenario
 from ..sweep import DEFAULT_VARY, METRICS, aggregate, parse_vary, sample, table, truth_and_model
@@ -43,6 +44,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration-s", default=None, help="override the scenario's duration (s)")
     p.add_argument("--jobs", default=None, help="worker processes sharing the runs (default 1; 2 helps on two idle "
                    "cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None, help="run the batch in chunks on a Dask "
+                   "cluster: 'local' starts one on this machine (a worker per core), tcp://HOST:8786 uses a running "
+                   "dask-scheduler (needs pip install \".[cluster]\"); the per-run results equal the in-process "
+                   "ones. Default: in-process")
+    p.add_argument("--chunk-runs", default=str(DEFAULT_CHUNK_RUNS), help=f"runs per cluster task with --scheduler "
+                   f"(default {DEFAULT_CHUNK_RUNS})")
     p.add_argument("--json", metavar="PATH", help="write the summary and the per-run numbers as JSON")
     p.add_argument("--plots", metavar="DIR", help="write a histogram PNG of the per-run metrics into DIR")
     p.set_defaults(func=run)
@@ -80,7 +87,20 @@ def _parse(args: argparse.Namespace) -> dict:
             "geofence_m": _number(args.geofence_m, "--geofence-m", float, 0.0, 1e6),
             "duration_s": None if args.duration_s is None else _number(args.duration_s, "--duration-s", float,
                                                                        0.01, 3600.0),
-            "jobs": None if args.jobs is None else _number(args.jobs, "--jobs", int, 1, 64)}
+            "jobs": None if args.jobs is None else _number(args.jobs, "--jobs", int, 1, 64),
+            "chunk_runs": _number(args.chunk_runs, "--chunk-runs", int, 1, 1_000_000),
+            "scheduler": _scheduler(args)}
+
+
+def _scheduler(args: argparse.Namespace) -> str | None:
+    if args.scheduler is None:
+        return None
+    if args.jobs is not None:
+        raise _OneLineError("--jobs and --scheduler exclude each other (a cluster has its own workers)")
+    s = args.scheduler.strip()
+    if not s:
+        raise _OneLineError("--scheduler: empty; expected 'local' or an address such as tcp://HOST:8786")
+    return s
 
 
 def _prepare(scenario, spec, duration_s):
@@ -130,14 +150,16 @@ class _Progress:
         sys.stderr.flush()
 
 
-def _run_all(scenario, laws: list[str], params, jobs: int, bar: _Progress) -> dict:
-    """Every law on the same runs, as one mixed batch (or `jobs` worker processes with a share each);
-    returns per-law metric arrays (N,)."""
+def _run_all(scenario, laws: list[str], params, jobs: int, bar: _Progress, runner: Runner | None = None) -> dict:
+    """Every law on the same runs, as one mixed batch (or `jobs` worker processes with a share each, or in chunks
+    on a Dask cluster); returns per-law metric arrays (N,)."""
     n = params.n
     all_params = params.tiled(len(laws))
     all_laws = [law for law in laws for _ in range(n)]
     chunks = [c for c in np.array_split(np.arange(n * len(laws)), jobs) if c.size]
-    if len(chunks) == 1:
+    if runner is not None:
+        merged = runner.run([Job(scenario, all_laws, all_params)], lambda f: bar.update(0, f, f >= 1.0))[0]
+    elif len(chunks) == 1:
         merged = _fly(scenario, all_laws, all_params, lambda d, t: bar.update(0, d / t, d == t))
     else:
         merged = _run_processes(scenario, all_laws, all_params, chunks, bar)
@@ -225,17 +247,26 @@ def run(args: argparse.Namespace) -> int:
                              scenario.file.mismatch)
     params = BatchParameters(**arrays)
     jobs = opts["jobs"] or 1
+    try:
+        runner = None if opts["scheduler"] is None else Runner(opts["scheduler"], opts["chunk_runs"])
+    except ClusterError as exc:
+        print(f"offboard sweep: {exc}", file=sys.stderr)
+        return 2
     bar = _Progress(jobs, n, laws)
     t0 = time.perf_counter()
     try:
-        per_law = _run_all(scenario, laws, params, jobs, bar)
-    except (_OneLineError, ValueError) as exc:
+        per_law = _run_all(scenario, laws, params, jobs, bar, runner)
+    except (_OneLineError, ValueError, ClusterError) as exc:
         bar.done()
         print(f"offboard sweep: {exc}", file=sys.stderr)
         return 2 if isinstance(exc, _OneLineError) else 1
     except ConfigError:
         bar.done()
         raise
+    finally:
+        where = "in-process" if runner is None else runner.describe()
+        if runner is not None:
+            runner.close()
     wall = time.perf_counter() - t0
     bar.done()
     summary = {law: aggregate(m, opts["geofence_m"]) for law, m in per_law.items()}
@@ -243,13 +274,14 @@ def run(args: argparse.Namespace) -> int:
     print(f"sweep {args.scenario}: {n} runs x {len(laws)} controllers, {sf.duration_s:g} s each, vehicle "
           f"{scenario.vehicle.name}, vary {args.vary}, seed {opts['seed']}, "
           f"dryden {'on' if sf.disturbance.dryden.enabled else 'off'}; {wall:.1f} s wall "
-          f"({n * len(laws) * sf.duration_s / sf.physics_dt_s / wall:.3g} vehicle-steps/s, {jobs} process"
-          f"{'es' if jobs > 1 else ''})")
+          f"({n * len(laws) * sf.duration_s / sf.physics_dt_s / wall:.3g} vehicle-steps/s, "
+          f"{where if runner is not None else str(jobs) + ' process' + ('es' if jobs > 1 else '')})")
     print(table(summary, opts["geofence_m"]))
     if args.json:
         doc = {"scenario": str(args.scenario), "vehicle": scenario.vehicle.name, "n": n, "seed": opts["seed"],
                "vary": opts["spec"].describe(), "geofence_m": opts["geofence_m"], "duration_s": sf.duration_s,
                "dryden": bool(sf.disturbance.dryden.enabled), "wall_time_s": round(wall, 3), "jobs": jobs,
+               "scheduler": opts["scheduler"],
                "controllers": summary,
                "runs": {"mass_error": samples.mass.tolist(), "inertia_error": samples.inertia.tolist(),
                         "hover_thrust_error": samples.hover_thrust.tolist(), "seed": samples.seed.tolist(),

@@ -53,3 +53,152 @@ def test_batch_saturation_and_chatter_metrics():
     assert 0.0 <= m["saturation_share"][0] < 0.05            # the shipped gains rarely saturate
     assert m["saturation_share"][1] > 5 * max(m["saturation_share"][0], 0.01)
     assert 0.0 < m["command_chatter"][0] < m["command_chatter"][1]
+
+
+# --- the search vector ---------------------------------------------------------------------------------------------
+
+from offboard.settings import load_controller  # noqa: E402
+from offboard.tune import (LOG_FLOOR, Constraints, ParameterSpace, controller_yaml, evaluate,  # noqa: E402
+                           gains_of, round_gains)
+
+BASE = load_controller(ROOT / "configs/controllers/paper_smc.yaml")
+
+
+def test_space_base_is_the_origin_and_tied_channels_move_together():
+    space = ParameterSpace(BASE, "smc_do", "torque")
+    assert space.dimension == 20        # 5 gains x (xy, z, roll_pitch, yaw)
+    assert space.to_controller(np.zeros(space.dimension)) == BASE
+    x = np.linspace(-0.5, 0.7, space.dimension)
+    c = space.to_controller(x)
+    np.testing.assert_allclose(space.from_controller(c), x, atol=1e-12)
+    i = space.names.index("lambda_per_s[xy]")
+    assert c.lambda_per_s[0] == c.lambda_per_s[1] == pytest.approx(1.5 * np.exp(x[i]))
+    j = space.names.index("observer.gain_per_s[roll_pitch]")
+    assert c.observer.gain_per_s[3] == c.observer.gain_per_s[4] == pytest.approx(20.0 * np.exp(x[j]))
+    assert c.boundary_layer == BASE.boundary_layer and c.allocation == BASE.allocation   # SMC's phi: not searched
+    assert ParameterSpace(BASE, "smc_do", "torque", tied=False).dimension == 30
+
+
+def test_space_bounds_are_the_schema_limits_in_log_space(tmp_path):
+    space = ParameterSpace(BASE, "smc_do", "torque")
+    lo, hi = space.bounds()
+    i = space.names.index("observer.gain_per_s[z]")
+    assert hi[i] == pytest.approx(np.log(500.0 / 20.0)) and lo[i] == pytest.approx(np.log(LOG_FLOOR / 20.0))
+    far = space.to_controller(np.full(space.dimension, 50.0))          # clipped into the schema's range
+    assert max(far.observer.gain_per_s) == pytest.approx(500.0) and max(far.lambda_per_s) == pytest.approx(100.0)
+    far = round_gains(far, [p.key for p in space.parameters])
+    path = tmp_path / "far.yaml"
+    path.write_text(controller_yaml(far, ["far"]))
+    assert load_controller(path) == far                              # still a valid controller file
+
+
+def test_space_per_law_and_output():
+    smc = ParameterSpace(BASE, "smc", "torque")
+    assert any(n.startswith("boundary_layer") for n in smc.names)
+    assert not any(n.startswith(("kappa", "observer")) for n in smc.names)
+    att = ParameterSpace(BASE, "smc_do", "attitude")                 # translational channels only
+    assert att.dimension == 10 and all(n.endswith(("[xy]", "[z]")) for n in att.names)
+    zero = dataclasses.replace(BASE, k_linear_per_s=(0.0,) * 6)     # a zero gain stays zero
+    sz = ParameterSpace(zero, "smc_do", "torque")
+    assert sz.dimension == 16 and sz.to_controller(np.ones(16)).k_linear_per_s == (0.0,) * 6
+    with pytest.raises(ValueError, match="law"):
+        ParameterSpace(BASE, "pid")
+
+
+def test_round_gains_and_commented_file_roundtrip(tmp_path):
+    space = ParameterSpace(BASE, "smc_do", "torque")
+    c = round_gains(space.to_controller(np.full(space.dimension, 0.123456)), [p.key for p in space.parameters])
+    assert all(len(f"{v:g}".replace(".", "").lstrip("0")) <= 4 for v in gains_of(c, "lambda_per_s"))
+    text = controller_yaml(c, ["tuned by a test"], BASE)
+    assert text.startswith("# tuned by a test") and "(base [1.5, 1.5, 1.5, 8, 8, 4])" in text
+    assert "# 1/s: observer gain" in text
+    (tmp_path / "c.yaml").write_text(text)
+    assert load_controller(tmp_path / "c.yaml") == c
+
+
+# --- the objective -------------------------------------------------------------------------------------------------
+
+def _m(late, mx=None, sat=0.0, chat=0.01):
+    late = np.asarray(late, dtype=float)
+    return {"rmse_position_m": late * 2, "rmse_position_after_5s_m": late,
+            "max_position_error_m": np.full(late.size, 0.2) if mx is None else np.asarray(mx, dtype=float),
+            "saturation_share": np.full(late.size, sat), "command_chatter": np.full(late.size, chat)}
+
+
+def test_objective_is_p95_geomean_with_penalties():
+    c = Constraints(max_saturation_share=0.02, max_chatter_ratio=2.0, divergence_m=5.0)
+    runs = np.linspace(0.001, 0.002, 21)
+    one = evaluate([_m(runs)], c)
+    assert one.feasible and one.objective == pytest.approx(np.percentile(runs, 95))
+    two = evaluate([_m(runs), _m(4 * runs)], c)
+    assert two.objective == pytest.approx(2.0 * np.percentile(runs, 95))     # geometric mean
+    sat = evaluate([_m(runs, sat=0.03)], c)                                    # 50 % over the limit
+    assert not sat.feasible and sat.objective == pytest.approx(one.objective * (1 + 10 * 0.5))
+    chat = evaluate([_m(runs, chat=0.05)], c, base_chatter=[0.01])            # 5x the base: 2.5x the limit
+    assert chat.objective == pytest.approx(one.objective * (1 + 10 * 1.5))
+    assert evaluate([_m(runs, chat=0.05)], c).objective == pytest.approx(one.objective)   # base: no reference
+    div = evaluate([_m(runs, mx=np.r_[np.full(20, 0.2), 7.0])], c)
+    nan = evaluate([_m(np.r_[runs[:20], np.nan])], c)
+    assert div.diverged == nan.diverged == 1 and div.objective > 1e3 > 100 * sat.objective
+
+
+# --- the command ---------------------------------------------------------------------------------------------------
+
+from offboard.cli import main  # noqa: E402
+
+
+def _detuned(tmp_path) -> Path:
+    """The shipped gains made sluggish: Lambda, K_s and the observer gain at a fifth."""
+    bad = with_factor(BASE, 0.2)
+    path = tmp_path / "detuned.yaml"
+    path.write_text(controller_yaml(bad, ["detuned on purpose"]))
+    return path
+
+
+def with_factor(ctrl, f):
+    return dataclasses.replace(_scaled(ctrl, f), k_linear_per_s=tuple(f * v for v in ctrl.k_linear_per_s))
+
+
+def test_tune_improves_a_detuned_controller(tmp_path, capsys):
+    import json
+    base = _detuned(tmp_path)
+    out, js = tmp_path / "T.yaml", tmp_path / "t.json"
+    argv = ["tune", str(SCENARIO), "--controller-file", str(base), "--duration-s", "7", "--n-per-candidate", "3",
+            "--budget", "37", "--popsize", "12", "--seed", "4", "--check-n", "6", "--out", str(out), "--json",
+            str(js), "--plots", str(tmp_path / "plots")]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    doc = json.loads(js.read_text())
+    assert doc["improved"] and doc["evaluations"] == 37 and len(doc["history"]) == 4
+    base_p95 = doc["check_runs"]["base"][0]["p95_m"]
+    tuned_p95 = doc["check_runs"]["tuned"][0]["p95_m"]
+    assert tuned_p95 < 0.7 * base_p95                                 # held-out runs, not only the tuning ones
+    assert doc["objective"]["tuned"] < 0.7 * doc["objective"]["base"]
+    tuned = load_controller(out)                                      # a valid controller file
+    assert tuned.lambda_per_s != with_factor(BASE, 0.2).lambda_per_s
+    assert "held-out check" in text and f"wrote {out}" in text
+    assert (tmp_path / "plots" / "tune_convergence.png").stat().st_size > 10_000
+    assert (tmp_path / "plots" / "tune_rmse.png").stat().st_size > 10_000
+    best = [h["best_so_far"] for h in doc["history"]]
+    assert best == sorted(best, reverse=True)
+
+
+@pytest.mark.parametrize("argv, word", [
+    (["--budget", "1"], "--budget"), (["--n-per-candidate", "0"], "--n-per-candidate"), (["--law", "pid"], "--law"),
+    (["--vary", "mass=3"], "--vary"), (["--output", "velocity"], "--output"), (["--output", "attitude"], "torque"),
+    (["--max-chatter-ratio", "0.5"], "--max-chatter-ratio"), (["--scheduler", " "], "--scheduler"),
+    (["--controller-file", "/nonexistent.yaml"], "nonexistent"),
+])
+def test_tune_bad_arguments_one_line_exit_2(tmp_path, capsys, argv, word):
+    assert main(["tune", str(SCENARIO), "--out", str(tmp_path / "T.yaml"), *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert word in err and "\n" not in err and "Traceback" not in err
+    assert not (tmp_path / "T.yaml").exists()
+
+
+def test_tune_without_out_is_one_line(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["tune", str(SCENARIO)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert "--out" in err and "\n" not in err

@@ -1,0 +1,418 @@
+"""`offboard tune SCENARIO.yaml ... --out TUNED.yaml`: CMA-ES over the controller gains, candidates flown in the
+batch simulator over the scenarios and the sampled parameter errors / wind seeds (the same runs for every candidate:
+common random numbers). The pure parts (search vector, objective, constraints, the result file) are in
+`offboard/tune.py`; this is the loop, the progress bar, the table, the JSON and the plots."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import shlex
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..cluster import DEFAULT_CHUNK_RUNS, ClusterError, Job, Runner
+from ..config import ConfigError
+from ..settings import load_controller, load_scenario
+from ..sweep import DEFAULT_VARY, parse_vary, sample, truth_and_model
+from ..tune import (Constraints, Evaluation, ParameterSpace, controller_yaml, diverged_runs, evaluate, gains_of,
+                    round_gains)
+from .sweep import _HELP_VARY, _number, _OneLineError, _prepare
+
+SIGMA0 = 0.5   # initial CMA-ES step in log-space: a factor of e^0.5 = 1.65 on each gain group
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("tune", help="tune the controller gains with CMA-ES in the batch simulator (p95 RMSE after "
+                       "5 s over scenarios and parameter errors, with saturation/chatter/divergence constraints)")
+    p.add_argument("scenarios", nargs="+", metavar="SCENARIO.yaml", help="scenario files the gains are tuned on "
+                   "(torque output: the batch simulator's)")
+    p.add_argument("--out", required=True, metavar="TUNED.yaml", help="write the tuned controller file here")
+    p.add_argument("--controller-file", metavar="BASE.yaml", help="start from this controller file (default: the "
+                   "first scenario's)")
+    p.add_argument("--law", default="smc_do", help="smc or smc_do (default smc_do): the law the gains are for")
+    p.add_argument("--output", default=None, help="attitude, rates or torque (default: the scenarios' output); the "
+                   "batch simulator flies torque")
+    p.add_argument("--vary", default=DEFAULT_VARY, help=_HELP_VARY)
+    p.add_argument("--n-per-candidate", default="16", help="runs per scenario each candidate flies (default 16; "
+                   "the same runs for every candidate)")
+    p.add_argument("--budget", default="400", help="candidate evaluations (default 400, the base file included)")
+    p.add_argument("--popsize", default=None, help="CMA-ES population per generation (default 4 + 3 ln(dimension))")
+    p.add_argument("--seed", default="0", help="seed of the sampled runs and of CMA-ES (default 0)")
+    p.add_argument("--channels", default="tied", choices=("tied", "all"), help="tied (default): one factor for "
+                   "x and y, one for roll and pitch; all: every channel its own")
+    p.add_argument("--max-saturation", default="0.02", help="largest mean share of ticks in thrust/tilt "
+                   "saturation (default 0.02)")
+    p.add_argument("--max-chatter-ratio", default="2.0", help="largest median command chatter, as a multiple of "
+                   "the base file's (default 2.0)")
+    p.add_argument("--divergence-m", default="5.0", help="a run whose position error exceeds this (m) diverged; "
+                   "a candidate with a diverged run is infeasible (default 5.0)")
+    p.add_argument("--check-n", default="100", help="runs per scenario of the held-out check of base vs tuned "
+                   "(other seeds than the tuning runs; default 100, 0: none)")
+    p.add_argument("--duration-s", default=None, help="override the scenarios' duration (s)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None, help="evaluate on a Dask cluster: 'local' or "
+                   "tcp://HOST:8786 (pip install \".[cluster]\"); same result as in-process")
+    p.add_argument("--chunk-runs", default=str(DEFAULT_CHUNK_RUNS), help=f"runs per cluster task (default "
+                   f"{DEFAULT_CHUNK_RUNS})")
+    p.add_argument("--json", metavar="PATH", help="write the history, the gains and the before/after numbers")
+    p.add_argument("--plots", metavar="DIR", help="write tune_convergence.png and tune_rmse.png into DIR")
+    p.set_defaults(func=run)
+
+    def error(message: str) -> None:   # one line, exit 2 (argparse would print the usage too)
+        print(f"offboard tune: {message}", file=sys.stderr)
+        sys.exit(2)
+    p.error = error  # type: ignore[method-assign]
+
+
+def _parse(args: argparse.Namespace) -> dict:
+    if args.law not in ("smc", "smc_do"):
+        raise _OneLineError(f"--law: {args.law!r} is not one of smc, smc_do")
+    if args.output is not None and args.output not in ("attitude", "rates", "torque"):
+        raise _OneLineError(f"--output: {args.output!r} is not one of attitude, rates, torque")
+    try:
+        spec = parse_vary(args.vary)
+    except ValueError as exc:
+        raise _OneLineError(str(exc)) from None
+    if args.scheduler is not None and not args.scheduler.strip():
+        raise _OneLineError("--scheduler: empty; expected 'local' or an address such as tcp://HOST:8786")
+    out = Path(args.out)
+    if out.exists() and out.is_dir():
+        raise _OneLineError(f"--out: {out} is a directory; expected a file name such as tuned.yaml")
+    return {"spec": spec,
+            "n": _number(args.n_per_candidate, "--n-per-candidate", int, 1, 100_000),
+            "budget": _number(args.budget, "--budget", int, 2, 1_000_000),
+            "popsize": None if args.popsize is None else _number(args.popsize, "--popsize", int, 2, 10_000),
+            "seed": _number(args.seed, "--seed", int, 0, 2**32 - 2),
+            "constraints": Constraints(
+                max_saturation_share=_number(args.max_saturation, "--max-saturation", float, 0.0, 1.0),
+                max_chatter_ratio=_number(args.max_chatter_ratio, "--max-chatter-ratio", float, 1.0, 1e6),
+                divergence_m=_number(args.divergence_m, "--divergence-m", float, 0.01, 1e6)),
+            "check_n": _number(args.check_n, "--check-n", int, 0, 1_000_000),
+            "duration_s": None if args.duration_s is None else _number(args.duration_s, "--duration-s", float,
+                                                                       0.01, 3600.0),
+            "chunk_runs": _number(args.chunk_runs, "--chunk-runs", int, 1, 1_000_000)}
+
+
+def _load(args, opts) -> tuple[list, object, str]:
+    """The prepared scenarios, the base controller and the output flown."""
+    scenarios = [load_scenario(p) for p in args.scenarios]
+    if args.controller_file:
+        base = load_controller(args.controller_file)
+    else:
+        base = scenarios[0].controller
+        for sc in scenarios[1:]:
+            if sc.controller != base:
+                raise _OneLineError(f"{sc.path}: controller: names other gains than {scenarios[0].path}; give "
+                                    "--controller-file BASE.yaml to say which file to start from")
+    scenarios = [dataclasses.replace(sc, controller=base) for sc in scenarios]
+    output = args.output or scenarios[0].file.output
+    for sc in scenarios:
+        if output != "torque" or sc.file.output != "torque":
+            raise _OneLineError(f"{sc.path if sc.file.output != 'torque' else '--output'}: output: the batch "
+                                f"simulator that evaluates the candidates flies 'torque' output only, not "
+                                f"{output if output != 'torque' else sc.file.output!r}")
+    scenarios = [_prepare(sc, opts["spec"], opts["duration_s"]) for sc in scenarios]
+    return scenarios, base, output
+
+
+class _Bar:
+    """Progress on stderr: evaluations done of the budget, the best objective so far, wall time."""
+
+    def __init__(self, budget: int) -> None:
+        self.budget, self.t0, self._last = budget, time.perf_counter(), 0.0
+        self.best = math.inf
+        self.done = 0
+
+    def show(self, evals: float, force: bool = False) -> None:
+        now = time.perf_counter()
+        if not force and now - self._last < 0.5:
+            return
+        self._last = now
+        frac = min(evals / self.budget, 1.0)
+        best = "-" if not math.isfinite(self.best) else f"{1000.0 * self.best:.3f} mm"
+        sys.stderr.write(f"\rtune [{'#' * int(30 * frac):<30}] {evals:5.0f}/{self.budget} evals  best {best}  "
+                         f"{now - self.t0:6.1f} s")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _params(scenario, spec, n: int, seed: int):
+    from mock_autopilot.batch import BatchParameters   # the bundled vehicle, only when simulating
+    s = sample(spec, n, seed, scenario.file.seed)
+    return BatchParameters(**truth_and_model(s, scenario.vehicle.mass_kg, scenario.vehicle.inertia_kg_m2,
+                                             scenario.file.mismatch))
+
+
+def _evaluate_many(runner: Runner, scenarios, params, law: str, controllers: list, progress=None) -> list[list]:
+    """Per candidate, per scenario, the per-run metrics: all candidates of a scenario in one job."""
+    jobs = []
+    for sc, p in zip(scenarios, params):
+        n = p.n
+        jobs.append(Job(sc, [law] * (n * len(controllers)), p.tiled(len(controllers)),
+                        [c for c in controllers for _ in range(n)]))
+    results = runner.run(jobs, progress)
+    out = []
+    for k in range(len(controllers)):
+        out.append([{key: v[k * p.n:(k + 1) * p.n] for key, v in res.items()} for res, p in zip(results, params)])
+    return out
+
+
+def _optimize(runner, scenarios, params, space, law, opts, bar):
+    """CMA-ES from the base file; returns (best x, best evaluation, base evaluation, base chatter, history)."""
+    import cma
+    c = opts["constraints"]
+    dim = space.dimension
+    popsize = opts["popsize"] or int(4 + 3 * math.log(max(dim, 1)))
+    lo, hi = space.bounds()
+    es = cma.CMAEvolutionStrategy(np.zeros(dim), SIGMA0, {
+        "bounds": [lo.tolist(), hi.tolist()], "popsize": popsize, "seed": opts["seed"] + 1, "verbose": -9})
+    budget = opts["budget"]
+    history: list[dict] = []
+    evals = 0
+    base_eval: Evaluation | None = None
+    base_chatter: tuple[float, ...] | None = None
+    best_x, best = np.zeros(dim), None
+    first = True
+    while evals + popsize + (1 if first else 0) <= budget:
+        X = [np.asarray(x, dtype=float) for x in es.ask()]
+        ctrls = ([space.base] if first else []) + [space.to_controller(x) for x in X]
+        size = len(ctrls)
+        res = _evaluate_many(runner, scenarios, params, law, ctrls,
+                             lambda f, e0=evals, k=size: bar.show(e0 + k * f))
+        if first:
+            base_eval = evaluate(res[0], c)
+            base_chatter = base_eval.chatter
+            best, best_x = base_eval, np.zeros(dim)
+            res = res[1:]
+            evals += 1
+            history.append({"evals": evals, "generation": 0, "best": base_eval.objective,
+                            "median": base_eval.objective, "best_so_far": base_eval.objective, "sigma": SIGMA0})
+            first = False
+        evs = [evaluate(r, c, base_chatter) for r in res]
+        f = [e.objective for e in evs]
+        es.tell(X, f)
+        evals += len(X)
+        for x, e in zip(X, evs):
+            if e.objective < best.objective:
+                best, best_x = e, space.clip(x)
+        bar.best = best.objective
+        history.append({"evals": evals, "generation": len(history), "best": float(min(f)),
+                        "median": float(np.median(f)), "best_so_far": best.objective, "sigma": float(es.sigma),
+                        "feasible": int(sum(e.feasible for e in evs))})
+        bar.show(evals, force=True)
+    if base_eval is None:   # a budget smaller than one generation: the base file alone
+        base_eval = evaluate(_evaluate_many(runner, scenarios, params, law, [space.base])[0], c)
+        best, base_chatter = base_eval, base_eval.chatter
+        evals = 1
+        history.append({"evals": 1, "generation": 0, "best": base_eval.objective, "median": base_eval.objective,
+                        "best_so_far": base_eval.objective, "sigma": SIGMA0})
+    return best_x, best, base_eval, base_chatter, history, evals, popsize
+
+
+def _summary(per_scenario: list[dict], constraints: Constraints) -> list[dict]:
+    out = []
+    for m in per_scenario:
+        late = np.asarray(m["rmse_position_after_5s_m"], dtype=float)
+        if np.isnan(late).all():
+            late = np.asarray(m["rmse_position_m"], dtype=float)
+        bad = diverged_runs(m, constraints.divergence_m)
+        v = np.where(bad, np.inf, late)
+        out.append({"p50_m": float(np.percentile(v, 50, method="higher" if bad.any() else "linear")),
+                    "p95_m": float(np.percentile(v, 95, method="higher" if bad.any() else "linear")),
+                    "max_m": float(v.max()), "saturation_share": float(np.mean(m["saturation_share"])),
+                    "chatter": float(np.median(m["command_chatter"])), "diverged": int(bad.sum()),
+                    "runs": int(bad.size), "rmse_after_5s_m": [None if not math.isfinite(x) else float(x)
+                                                               for x in late.tolist()]})
+    return out
+
+
+def _finite(v):
+    """JSON-safe copy: inf/nan -> None, numpy scalars -> Python."""
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_finite(x) for x in v]
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(v) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
+
+
+def _fmt_m(v: float) -> str:
+    return "inf" if not math.isfinite(v) else f"{1000.0 * v:.3f}"
+
+
+def _table(names: list[str], before: list[dict], after: list[dict], label: str) -> str:
+    rows = [f"{label}", f"{'scenario':<28}{'':<8}{'p50 [mm]':>10}{'p95 [mm]':>10}{'max [mm]':>10}{'sat %':>8}"
+            f"{'chatter':>9}{'div':>5}", "-" * 88]
+    for name, b, a in zip(names, before, after):
+        for tag, s in (("base", b), ("tuned", a)):
+            rows.append(f"{name[:27]:<28}{tag:<8}{_fmt_m(s['p50_m']):>10}{_fmt_m(s['p95_m']):>10}"
+                        f"{_fmt_m(s['max_m']):>10}{100.0 * s['saturation_share']:>8.2f}{s['chatter']:>9.4f}"
+                        f"{s['diverged']:>5}")
+        change = (a["p95_m"] / b["p95_m"] - 1.0) * 100.0 if b["p95_m"] > 0 and math.isfinite(b["p95_m"]) else math.nan
+        rows.append(f"{'':<28}{'p95':<8}{change:>+9.1f}%")
+    return "\n".join(rows)
+
+
+def _plot(history: list[dict], names: list[str], before: list[dict], after: list[dict], out_dir: str) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import FormatStrFormatter
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ev = [h["evals"] for h in history]
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    ax.plot(ev, [1000.0 * min(h["best"], 1e6) for h in history], "o", ms=3, alpha=0.6, label="generation's best")
+    ax.plot(ev, [1000.0 * min(h["median"], 1e6) for h in history], ".", ms=3, alpha=0.4, color="gray",
+            label="generation's median")
+    ax.plot(ev, [1000.0 * h["best_so_far"] for h in history], "-", lw=2, label="best so far")
+    ax.axhline(1000.0 * history[0]["best"], color="k", ls="--", lw=1, label="base file")
+    ax.set_yscale("log")
+    ax.set_xlabel("candidate evaluations")
+    ax.set_ylabel("objective: p95 RMSE after 5 s [mm] (penalized)")
+    finite = [1000.0 * h["best_so_far"] for h in history]
+    ax.set_ylim(min(finite) * 0.7, max(1000.0 * history[0]["best"] * 3.0, min(finite) * 3.0))
+    ax.legend(fontsize=8)
+    ax.set_title("offboard tune: CMA-ES convergence")
+    fig.tight_layout()
+    p1 = out / "tune_convergence.png"
+    fig.savefig(p1, dpi=110)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(1, len(names), figsize=(5.5 * len(names), 4.0), squeeze=False)
+    for ax, name, b, a in zip(axes[0], names, before, after):
+        vb = np.array([x for x in b["rmse_after_5s_m"] if x is not None]) * 1000.0
+        va = np.array([x for x in a["rmse_after_5s_m"] if x is not None]) * 1000.0
+        allv = np.concatenate([vb, va]) if vb.size + va.size else np.array([1.0])
+        allv = allv[allv > 0]
+        bins = np.geomspace(allv.min() * 0.9, allv.max() * 1.1, 40)
+        ax.hist(vb, bins=bins, alpha=0.6, label=f"base (p95 {_fmt_m(b['p95_m'])} mm)")
+        ax.hist(va, bins=bins, alpha=0.6, label=f"tuned (p95 {_fmt_m(a['p95_m'])} mm)")
+        ax.set_xscale("log")
+        ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+        ax.xaxis.set_minor_formatter(FormatStrFormatter("%g"))
+        ax.set_xlabel("RMSE after 5 s [mm]")
+        ax.set_ylabel("runs")
+        ax.set_title(name, fontsize=9)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    p2 = out / "tune_rmse.png"
+    fig.savefig(p2, dpi=110)
+    plt.close(fig)
+    return [p1, p2]
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        opts = _parse(args)
+        scenarios, base, output = _load(args, opts)
+        space = ParameterSpace(base, args.law, output, tied=args.channels == "tied")
+        if space.dimension == 0:
+            raise _OneLineError("nothing to tune: every gain of the base file is 0 or pinned by the schema")
+        import cma  # noqa: F401  (checked before the work starts)
+    except _OneLineError as exc:
+        print(f"offboard tune: {exc}", file=sys.stderr)
+        return 2
+    except ImportError:
+        print("offboard tune: needs the cma package (pip install cma)", file=sys.stderr)
+        return 2
+    spec, n, seed, c = opts["spec"], opts["n"], opts["seed"], opts["constraints"]
+    names = [Path(p).stem for p in args.scenarios]
+    params = [_params(sc, spec, n, seed) for sc in scenarios]
+    try:
+        runner = Runner(args.scheduler.strip() if args.scheduler else None, opts["chunk_runs"])
+    except ClusterError as exc:
+        print(f"offboard tune: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    bar = _Bar(opts["budget"])
+    print(f"tune {', '.join(names)}: law {args.law}, output {output}, {space.dimension} log-gains "
+          f"({args.channels} channels), {n} runs per scenario and candidate (vary {args.vary}, seed {seed}), "
+          f"budget {opts['budget']} evaluations, {runner.describe()}", flush=True)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")   # cma's notes on flat fitness etc. would break the progress line
+            best_x, best, base_eval, base_chatter, history, evals, popsize = _optimize(
+                runner, scenarios, params, space, args.law, opts, bar)
+        bar.close()
+        # what the file will hold (gains rounded to 4 digits), flown again on the tuning runs
+        tuned = round_gains(space.to_controller(best_x), [p.key for p in space.parameters])
+        res = _evaluate_many(runner, scenarios, params, args.law, [base, tuned])
+        tuned_eval = evaluate(res[1], c, base_chatter)
+        improved = tuned_eval.objective < base_eval.objective
+        if not improved:
+            tuned, tuned_eval, res = base, base_eval, [res[0], res[0]]
+        on_tuning = [_summary(res[0], c), _summary(res[1], c)]
+        # the held-out check: fresh runs (seed + 1), base and tuned side by side
+        check = []
+        if opts["check_n"]:
+            cparams = [_params(sc, spec, opts["check_n"], seed + 1) for sc in scenarios]
+            res = _evaluate_many(runner, scenarios, cparams, args.law, [base, tuned])
+            check = [_summary(res[0], c), _summary(res[1], c)]
+    except (ClusterError, ValueError) as exc:
+        bar.close()
+        print(f"offboard tune: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        runner.close()
+    wall = time.perf_counter() - t0
+
+    command = "offboard tune " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 2 else \
+        "offboard tune"
+    header = [f"Tuned by `{command}`",
+              f"law {args.law}, output {output}, vary {args.vary}, {n} runs per scenario, seed {seed}, "
+              f"{evals} evaluations (CMA-ES, population {popsize}), {wall:.0f} s",
+              "objective (p95 RMSE after 5 s, geometric mean over the scenarios): base "
+              f"{_fmt_m(base_eval.objective)} mm -> tuned {_fmt_m(tuned_eval.objective)} mm",
+              *[f"  {nm}: p95 {_fmt_m(b['p95_m'])} -> {_fmt_m(a['p95_m'])} mm"
+                for nm, b, a in zip(names, *(check or on_tuning))],
+              "" if improved else "no candidate beat the base file: these are the base file's gains"]
+    if check:
+        header[-1:-1] = [f"(held-out check: {opts['check_n']} other runs per scenario, seed {seed + 1})"]
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(controller_yaml(tuned, header, base))
+    if load_controller(out) != tuned:   # validated by the config loader: what was written is what was flown
+        print(f"offboard tune: {out}: the written file does not load back as the tuned gains", file=sys.stderr)
+        return 1
+    print(f"{evals} evaluations in {wall:.1f} s; {'tuned' if improved else 'no improvement over the base file'}: "
+          f"objective {_fmt_m(base_eval.objective)} mm -> {_fmt_m(tuned_eval.objective)} mm")
+    print(_table(names, on_tuning[0], on_tuning[1], f"on the tuning runs ({n} per scenario, seed {seed}; "
+                 "RMSE after 5 s, chatter = RMS tick-to-tick command change)"))
+    if check:
+        print(_table(names, check[0], check[1], f"held-out check ({opts['check_n']} runs per scenario, seed "
+                     f"{seed + 1})"))
+    print("gains (base -> tuned):")
+    for key in space.describe(base):
+        print(f"  {key:<22} {list(gains_of(base, key))} -> {list(gains_of(tuned, key))}")
+    print(f"wrote {out}")
+    if args.json:
+        doc = {"scenarios": names, "law": args.law, "output": output, "vary": spec.describe(), "seed": seed,
+               "n_per_candidate": n, "budget": opts["budget"], "evaluations": evals, "popsize": popsize,
+               "wall_time_s": round(wall, 3), "scheduler": args.scheduler, "parameters": space.names,
+               "x_best": [float(v) for v in best_x],
+               "constraints": dataclasses.asdict(c), "improved": improved,
+               "objective": {"base": base_eval.objective, "tuned": tuned_eval.objective},
+               "gains": {"base": space.describe(base), "tuned": space.describe(tuned)},
+               "history": history,
+               "tuning_runs": {"base": on_tuning[0], "tuned": on_tuning[1]},
+               "check_runs": {"base": check[0], "tuned": check[1]} if check else None}
+        path = Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(_finite(doc), indent=1) + "\n")
+    if args.plots:
+        for p in _plot(history, names, *(check or on_tuning), args.plots):
+            print(f"plots: {p}")
+    return 0
