@@ -40,10 +40,43 @@ class Job:
 
 
 def fly_chunk(scenario, laws, params, controllers, progress=None) -> dict[str, np.ndarray]:
-    """Per-run metrics (`BatchResult.metrics`) of one batch; what a cluster task runs."""
+    """Per-run metrics (`BatchResult.metrics`) of one batch; what a cluster task runs. Torque output flies in the
+    vectorized batch simulator; other outputs (the autopilot's inner loop in the loop) run by run in the in-process
+    simulator (`mock_autopilot.sim.run_scenario`, slower), with the same metrics."""
+    if scenario.file.output != "torque":
+        return _fly_runs(scenario, laws, params, controllers, progress)
     from mock_autopilot.batch import run_batch   # the bundled vehicle, only where simulating
     return run_batch(scenario, list(laws), params, progress=progress,
                      controllers=None if controllers is None else list(controllers)).metrics()
+
+
+def _fly_runs(scenario, laws, params, controllers, progress=None) -> dict[str, np.ndarray]:
+    import dataclasses
+
+    from mock_autopilot.sim import run_scenario
+    from offboard.config import ConfigError
+    from offboard.report import metrics
+    keys = ("rmse_position_m", "rmse_position_after_5s_m", "max_position_error_m", "saturation_share",
+            "command_chatter")
+    out: dict[str, list[float]] = {k: [] for k in keys}
+    n = int(params.n)
+    for i in range(n):
+        sc = params.vehicle_scenario(scenario, i)
+        if controllers is not None:
+            sc = dataclasses.replace(sc, controller=controllers[i])
+        try:
+            with np.errstate(all="ignore"):
+                res = run_scenario(sc, laws[i])
+                m = {**metrics(res.series()), **res.control_metrics()}
+        except ConfigError:
+            raise
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError):   # the run blew up: it diverged
+            m = {k: math.nan for k in keys}
+        for k in keys:
+            out[k].append(float(m[k]))
+        if progress is not None:
+            progress(i + 1, n)
+    return {k: np.asarray(v, dtype=float) for k, v in out.items()}
 
 
 def chunks(n: int, chunk_runs: int) -> list[tuple[int, int]]:

@@ -103,8 +103,12 @@ def _scheduler(args: argparse.Namespace) -> str | None:
     return s
 
 
-def _prepare(scenario, spec, duration_s):
+def _prepare(scenario, spec, duration_s, output: str | None = None):
+    """The scenario as a sweep flies it: its output unless `output` says otherwise, the duration override, Dryden
+    on when each run gets its own wind seed."""
     sf = scenario.file
+    if output is not None:
+        sf = dataclasses.replace(sf, output=output)
     if duration_s is not None:
         sf = dataclasses.replace(sf, duration_s=duration_s)
     if spec.wind_seed and not sf.disturbance.dryden.enabled:

@@ -11,6 +11,7 @@ import math
 import shlex
 import sys
 import time
+import typing
 import warnings
 from pathlib import Path
 
@@ -18,7 +19,7 @@ import numpy as np
 
 from ..cluster import DEFAULT_CHUNK_RUNS, ClusterError, Job, Runner
 from ..config import ConfigError
-from ..settings import load_controller, load_scenario
+from ..settings import ScenarioFile, load_controller, load_scenario
 from ..sweep import DEFAULT_VARY, parse_vary, sample, truth_and_model
 from ..tune import (Constraints, Evaluation, ParameterSpace, controller_yaml, diverged_runs, evaluate, gains_of,
                     round_gains)
@@ -36,8 +37,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--controller-file", metavar="BASE.yaml", help="start from this controller file (default: the "
                    "first scenario's)")
     p.add_argument("--law", default="smc_do", help="smc or smc_do (default smc_do): the law the gains are for")
-    p.add_argument("--output", default=None, help="attitude, rates or torque (default: the scenarios' output); the "
-                   "batch simulator flies torque")
+    p.add_argument("--output", default=None, help="attitude, rates or torque (default: the first scenario's "
+                   "output): torque flies in the vectorized batch simulator, the others run by run in the "
+                   "in-process simulator with the mock's inner loop (about 50x slower a run)")
     p.add_argument("--vary", default=DEFAULT_VARY, help=_HELP_VARY)
     p.add_argument("--n-per-candidate", default="16", help="runs per scenario each candidate flies (default 16; "
                    "the same runs for every candidate)")
@@ -111,12 +113,10 @@ def _load(args, opts) -> tuple[list, object, str]:
                                     "--controller-file BASE.yaml to say which file to start from")
     scenarios = [dataclasses.replace(sc, controller=base) for sc in scenarios]
     output = args.output or scenarios[0].file.output
-    for sc in scenarios:
-        if output != "torque" or sc.file.output != "torque":
-            raise _OneLineError(f"{sc.path if sc.file.output != 'torque' else '--output'}: output: the batch "
-                                f"simulator that evaluates the candidates flies 'torque' output only, not "
-                                f"{output if output != 'torque' else sc.file.output!r}")
-    scenarios = [_prepare(sc, opts["spec"], opts["duration_s"]) for sc in scenarios]
+    allowed = typing.get_args(typing.get_type_hints(ScenarioFile)["output"])
+    if output not in allowed:
+        raise _OneLineError(f"--output: the simulator flies {', '.join(allowed)}, not {output!r}")
+    scenarios = [_prepare(sc, opts["spec"], opts["duration_s"], output) for sc in scenarios]
     return scenarios, base, output
 
 
