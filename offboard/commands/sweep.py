@@ -14,7 +14,7 @@ import numpy as np
 from ..build import LAWS
 from ..cluster import DEFAULT_CHUNK_RUNS, ClusterError, Job, Runner
 from ..config import ConfigError
-from ..settings import load_scenario
+from ..settings import load_controller, load_scenario
 from ..sweep import DEFAULT_VARY, METRICS, aggregate, parse_vary, sample, table, truth_and_model
 
 _HELP_VARY = (f"what to vary, comma-separated (default {DEFAULT_VARY.replace('%', '%%')}): mass=+-P%% "
@@ -35,6 +35,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scenario", help="scenario file, e.g. configs/scenarios/paper_spiral.yaml (its output: torque "
                    "or attitude)")
     p.add_argument("--n", default="1000", help="runs per controller (default 1000)")
+    p.add_argument("--controller-file", metavar="FILE.yaml", default=None, help="fly these gains instead of the "
+                   "scenario's controller file (e.g. the result of offboard tune)")
     p.add_argument("--vary", default=DEFAULT_VARY, help=_HELP_VARY)
     p.add_argument("--controller", default="smc,smc_do", help="comma-separated list of smc, smc_do "
                    "(default smc,smc_do); every controller flies the same sampled runs")
@@ -239,7 +241,10 @@ def _plot(per_law: dict, out_dir: str, geofence_m: float) -> Path:
 def run(args: argparse.Namespace) -> int:
     try:
         opts = _parse(args)
-        scenario = _prepare(load_scenario(args.scenario), opts["spec"], opts["duration_s"])
+        scenario = load_scenario(args.scenario)
+        if args.controller_file:
+            scenario = dataclasses.replace(scenario, controller=load_controller(args.controller_file))
+        scenario = _prepare(scenario, opts["spec"], opts["duration_s"])
     except _OneLineError as exc:
         print(f"offboard sweep: {exc}", file=sys.stderr)
         return 2
@@ -275,14 +280,16 @@ def run(args: argparse.Namespace) -> int:
     bar.done()
     summary = {law: aggregate(m, opts["geofence_m"]) for law, m in per_law.items()}
     sf = scenario.file
-    print(f"sweep {args.scenario}: {n} runs x {len(laws)} controllers, {sf.duration_s:g} s each, vehicle "
+    gains = f", gains {args.controller_file}" if args.controller_file else ""
+    print(f"sweep {args.scenario}{gains}: {n} runs x {len(laws)} controllers, {sf.duration_s:g} s each, vehicle "
           f"{scenario.vehicle.name}, vary {args.vary}, seed {opts['seed']}, "
           f"dryden {'on' if sf.disturbance.dryden.enabled else 'off'}; {wall:.1f} s wall "
           f"({n * len(laws) * sf.duration_s / sf.physics_dt_s / wall:.3g} vehicle-steps/s, "
           f"{where if runner is not None else str(jobs) + ' process' + ('es' if jobs > 1 else '')})")
     print(table(summary, opts["geofence_m"]))
     if args.json:
-        doc = {"scenario": str(args.scenario), "vehicle": scenario.vehicle.name, "n": n, "seed": opts["seed"],
+        doc = {"scenario": str(args.scenario), "controller_file": args.controller_file,
+               "vehicle": scenario.vehicle.name, "n": n, "seed": opts["seed"],
                "vary": opts["spec"].describe(), "geofence_m": opts["geofence_m"], "duration_s": sf.duration_s,
                "dryden": bool(sf.disturbance.dryden.enabled), "wall_time_s": round(wall, 3), "jobs": jobs,
                "scheduler": opts["scheduler"],

@@ -219,3 +219,18 @@ def test_attitude_output_runs_one_by_one_with_the_same_metrics():
     assert m["command_chatter"][0] == pytest.approx(single.control_metrics()["command_chatter"], abs=1e-12)
     assert abs(m["rmse_position_after_5s_m"][1] - m["rmse_position_after_5s_m"][0]) > 1e-4
     assert set(m) >= {"saturation_share", "command_chatter", "max_position_error_m"}
+
+
+def test_sweep_controller_file_flies_those_gains(tmp_path, capsys):
+    import json
+    path = _detuned(tmp_path)
+    docs = []
+    for extra in ([], ["--controller-file", str(path)]):
+        js = tmp_path / f"s{len(docs)}.json"
+        assert main(["sweep", str(SCENARIO), "--n", "3", "--duration-s", "6", "--controller", "smc_do", "--json",
+                     str(js), *extra]) == 0
+        docs.append(json.loads(js.read_text()))
+    assert f"gains {path}" in capsys.readouterr().out
+    shipped, detuned = (np.array(d["runs"]["smc_do"]["rmse_position_after_5s_m"]) for d in docs)
+    assert np.all(detuned > 5 * shipped)
+    assert main(["sweep", str(SCENARIO), "--n", "3", "--controller-file", str(tmp_path / "none.yaml")]) == 2
