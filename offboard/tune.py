@@ -11,13 +11,16 @@ each); the bounds of each entry are the settings schema's min/max of that gain (
 The objective is the geometric mean over the scenarios of the p95 (over the runs) of the 3-D position RMSE after
 5 s, in metres (for one scenario: that p95 itself), with the constraints as penalties: a run that diverges (not
 finite, or a position error above `divergence_m`) makes the candidate infeasible (objective `INFEASIBLE` + the
-share of such runs); a mean share of ticks in thrust/tilt saturation above `max_saturation_share`, or a median
+share of such runs), and so does a corner of the --vary box widened by `margin` (1.5: mass +-30 % for +-20 %)
+where the base file holds and the candidate does not (the tuned gains must be no less robust than the base); a
+mean share of ticks in thrust/tilt saturation above `max_saturation_share`, or a median
 command chatter above `max_chatter_ratio` times the base controller's, multiplies the objective by
 1 + `PENALTY_WEIGHT` x the relative excess. No I/O, no clock: the optimizer loop lives in `offboard/commands/tune.py`.
 """
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import typing
 from dataclasses import dataclass
@@ -27,6 +30,7 @@ import numpy as np
 import yaml
 
 from .settings import ControllerSettings, ObserverSettings
+from .sweep import RANGED, Samples, VarySpec
 
 LOG_FLOOR = 1e-3           # lower search bound of a gain whose schema minimum is 0
 INFEASIBLE = 1e3           # objective of a candidate with diverged runs (metres: far above any real RMSE)
@@ -158,10 +162,27 @@ def round_gains(ctrl: ControllerSettings, keys: Sequence[str], digits: int = 4) 
 
 @dataclass(frozen=True)
 class Constraints:
-    """What a tuned controller must also satisfy (see the module docstring)."""
+    """What a tuned controller must also satisfy (see the module docstring). margin: the robustness corners fly
+    the --vary ranges times this (0: no corners)."""
     max_saturation_share: float = 0.02
     max_chatter_ratio: float = 2.0
     divergence_m: float = 5.0
+    margin: float = 1.5
+
+
+def margin_corners(spec: VarySpec, margin: float, scenario_seed: int) -> Samples:
+    """The corners of the --vary box (mass, inertia, hover thrust) widened by `margin`, each with the scenario's
+    seed: 2^k runs for k varied parameters (none if margin is 0 or nothing is varied)."""
+    varied = [name for name in RANGED if spec.ranges.get(name, 0.0) > 0.0]
+    if margin <= 0.0 or not varied:
+        z = np.zeros(0)
+        return Samples(z, z, z, np.zeros(0, dtype=np.int64))
+    corners = np.array(list(itertools.product((-1.0, 1.0), repeat=len(varied))))
+    cols = {name: np.zeros(len(corners)) for name in RANGED}
+    for j, name in enumerate(varied):
+        cols[name] = corners[:, j] * min(margin * spec.ranges[name], 0.95)
+    return Samples(cols["mass"], cols["inertia"], cols["hover_thrust"],
+                   np.full(len(corners), int(scenario_seed), dtype=np.int64))
 
 
 @dataclass(frozen=True)
@@ -205,12 +226,21 @@ def diverged_runs(m: dict[str, np.ndarray], divergence_m: float) -> np.ndarray:
 
 
 def evaluate(per_scenario: Sequence[dict[str, np.ndarray]], constraints: Constraints,
-             base_chatter: Sequence[float] | None = None) -> Evaluation:
+             base_chatter: Sequence[float] | None = None,
+             corners: Sequence[dict[str, np.ndarray]] | None = None,
+             base_corners_ok: Sequence[np.ndarray] | None = None) -> Evaluation:
     """The penalized objective of one candidate from its per-run metrics in each scenario (`BatchResult.metrics`).
     base_chatter: the base controller's median chatter per scenario (None: the chatter constraint is off, as when
-    evaluating the base itself)."""
+    evaluating the base itself). corners: the candidate's metrics on the margin corners per scenario; a corner
+    where the base file stays within divergence_m (base_corners_ok, default all) and the candidate does not counts
+    as a diverged run."""
     p95, sat, chat = [], [], []
     diverged = runs = 0
+    for k, m in enumerate(corners or ()):
+        bad = diverged_runs(m, constraints.divergence_m)
+        if base_corners_ok is not None:
+            bad &= np.asarray(base_corners_ok[k], dtype=bool)
+        diverged += int(bad.sum())
     for m in per_scenario:
         bad = diverged_runs(m, constraints.divergence_m)
         diverged += int(bad.sum())

@@ -20,9 +20,9 @@ import numpy as np
 from ..cluster import DEFAULT_CHUNK_RUNS, ClusterError, Job, Runner
 from ..config import ConfigError
 from ..settings import ScenarioFile, load_controller, load_scenario
-from ..sweep import DEFAULT_VARY, parse_vary, sample, truth_and_model
+from ..sweep import DEFAULT_VARY, Samples, parse_vary, sample, truth_and_model
 from ..tune import (Constraints, Evaluation, ParameterSpace, controller_yaml, diverged_runs, evaluate, gains_of,
-                    round_gains)
+                    margin_corners, round_gains)
 from .sweep import _HELP_VARY, _number, _OneLineError, _prepare
 
 SIGMA0 = 0.5   # initial CMA-ES step in log-space: a factor of e^0.5 = 1.65 on each gain group
@@ -54,6 +54,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "the base file's (default 2.0)")
     p.add_argument("--divergence-m", default="5.0", help="a run whose position error exceeds this (m) diverged; "
                    "a candidate with a diverged run is infeasible (default 5.0)")
+    p.add_argument("--margin", default="1.5", help="robustness margin: the corners of the --vary box widened by "
+                   "this factor (1.5: mass +-30 %% for +-20 %%) must not diverge where the base file holds (default "
+                   "1.5; 0: no corners)")
     p.add_argument("--check-n", default="100", help="runs per scenario of the held-out check of base vs tuned "
                    "(other seeds than the tuning runs; default 100, 0: none)")
     p.add_argument("--duration-s", default=None, help="override the scenarios' duration (s)")
@@ -93,7 +96,8 @@ def _parse(args: argparse.Namespace) -> dict:
             "constraints": Constraints(
                 max_saturation_share=_number(args.max_saturation, "--max-saturation", float, 0.0, 1.0),
                 max_chatter_ratio=_number(args.max_chatter_ratio, "--max-chatter-ratio", float, 1.0, 1e6),
-                divergence_m=_number(args.divergence_m, "--divergence-m", float, 0.01, 1e6)),
+                divergence_m=_number(args.divergence_m, "--divergence-m", float, 0.01, 1e6),
+                margin=_number(args.margin, "--margin", float, 0.0, 4.0)),
             "check_n": _number(args.check_n, "--check-n", int, 0, 1_000_000),
             "duration_s": None if args.duration_s is None else _number(args.duration_s, "--duration-s", float,
                                                                        0.01, 3600.0),
@@ -144,31 +148,69 @@ class _Bar:
         sys.stderr.flush()
 
 
-def _params(scenario, spec, n: int, seed: int):
+def _params(scenario, samples):
     from mock_autopilot.batch import BatchParameters   # the bundled vehicle, only when simulating
-    s = sample(spec, n, seed, scenario.file.seed)
-    return BatchParameters(**truth_and_model(s, scenario.vehicle.mass_kg, scenario.vehicle.inertia_kg_m2,
+    return BatchParameters(**truth_and_model(samples, scenario.vehicle.mass_kg, scenario.vehicle.inertia_kg_m2,
                                              scenario.file.mismatch))
 
 
-def _evaluate_many(runner: Runner, scenarios, params, law: str, controllers: list, progress=None) -> list[list]:
-    """Per candidate, per scenario, the per-run metrics: all candidates of a scenario in one job."""
-    jobs = []
-    for sc, p in zip(scenarios, params):
-        n = p.n
-        jobs.append(Job(sc, [law] * (n * len(controllers)), p.tiled(len(controllers)),
-                        [c for c in controllers for _ in range(n)]))
-    results = runner.run(jobs, progress)
-    out = []
-    for k in range(len(controllers)):
-        out.append([{key: v[k * p.n:(k + 1) * p.n] for key, v in res.items()} for res, p in zip(results, params)])
-    return out
+def _concat(a: Samples, b: Samples) -> Samples:
+    return Samples(*(np.concatenate((getattr(a, f), getattr(b, f))) for f in ("mass", "inertia", "hover_thrust",
+                                                                              "seed")))
 
 
-def _optimize(runner, scenarios, params, space, law, opts, bar):
-    """CMA-ES from the base file; returns (best x, best evaluation, base evaluation, base chatter, history)."""
+class _Evaluator:
+    """Flies candidates on the sampled runs (and the margin corners) of every scenario: all candidates of a
+    scenario in one job. The first evaluation must be the base file's: it sets the chatter reference and the
+    corners where the base holds."""
+
+    def __init__(self, runner: Runner, scenarios, law: str, spec, n: int, seed: int, constraints: Constraints,
+                 with_corners: bool = True) -> None:
+        self.runner, self.scenarios, self.law, self.c = runner, scenarios, law, constraints
+        self.n = n
+        self.corners = [margin_corners(spec, constraints.margin if with_corners else 0.0, sc.file.seed)
+                        for sc in scenarios]
+        self.params = [_params(sc, _concat(sample(spec, n, seed, sc.file.seed), k))
+                       for sc, k in zip(scenarios, self.corners)]
+        self.base_chatter: tuple[float, ...] | None = None
+        self.base_corners_ok: list[np.ndarray] | None = None
+
+    def metrics(self, controllers: list, progress=None) -> list[tuple[list[dict], list[dict]]]:
+        """Per candidate: (per-scenario metrics of the sampled runs, per-scenario metrics of the corners)."""
+        jobs = []
+        for sc, p in zip(self.scenarios, self.params):
+            jobs.append(Job(sc, [self.law] * (p.n * len(controllers)), p.tiled(len(controllers)),
+                            [c for c in controllers for _ in range(p.n)]))
+        results = self.runner.run(jobs, progress)
+        out = []
+        for k in range(len(controllers)):
+            runs, corners = [], []
+            for res, p in zip(results, self.params):
+                part = {key: v[k * p.n:(k + 1) * p.n] for key, v in res.items()}
+                runs.append({key: v[:self.n] for key, v in part.items()})
+                corners.append({key: v[self.n:] for key, v in part.items()})
+            out.append((runs, corners))
+        return out
+
+    def evaluate(self, controllers: list, progress=None) -> list[Evaluation]:
+        evs = []
+        for runs, corners in self.metrics(controllers, progress):
+            if self.base_chatter is None:   # the base file
+                ev = evaluate(runs, self.c)
+                self.base_chatter = ev.chatter
+                self.base_corners_ok = [~diverged_runs(m, self.c.divergence_m) for m in corners]
+            else:
+                ev = evaluate(runs, self.c, self.base_chatter, corners, self.base_corners_ok)
+            evs.append(ev)
+        return evs
+
+    def corner_failures(self, corners: list[dict]) -> int:
+        return int(sum(diverged_runs(m, self.c.divergence_m).sum() for m in corners))
+
+
+def _optimize(ev: _Evaluator, space, opts, bar):
+    """CMA-ES from the base file; returns (best x, best evaluation, base evaluation, history, evals, popsize)."""
     import cma
-    c = opts["constraints"]
     dim = space.dimension
     popsize = opts["popsize"] or int(4 + 3 * math.log(max(dim, 1)))
     lo, hi = space.bounds()
@@ -178,25 +220,17 @@ def _optimize(runner, scenarios, params, space, law, opts, bar):
     history: list[dict] = []
     evals = 0
     base_eval: Evaluation | None = None
-    base_chatter: tuple[float, ...] | None = None
     best_x, best = np.zeros(dim), None
-    first = True
-    while evals + popsize + (1 if first else 0) <= budget:
+    while evals + popsize + (1 if base_eval is None else 0) <= budget:
         X = [np.asarray(x, dtype=float) for x in es.ask()]
-        ctrls = ([space.base] if first else []) + [space.to_controller(x) for x in X]
-        size = len(ctrls)
-        res = _evaluate_many(runner, scenarios, params, law, ctrls,
-                             lambda f, e0=evals, k=size: bar.show(e0 + k * f))
-        if first:
-            base_eval = evaluate(res[0], c)
-            base_chatter = base_eval.chatter
-            best, best_x = base_eval, np.zeros(dim)
-            res = res[1:]
+        ctrls = ([space.base] if base_eval is None else []) + [space.to_controller(x) for x in X]
+        evs = ev.evaluate(ctrls, lambda f, e0=evals, k=len(ctrls): bar.show(e0 + k * f))
+        if base_eval is None:
+            base_eval, evs = evs[0], evs[1:]
+            best = base_eval
             evals += 1
             history.append({"evals": evals, "generation": 0, "best": base_eval.objective,
                             "median": base_eval.objective, "best_so_far": base_eval.objective, "sigma": SIGMA0})
-            first = False
-        evs = [evaluate(r, c, base_chatter) for r in res]
         f = [e.objective for e in evs]
         es.tell(X, f)
         evals += len(X)
@@ -209,12 +243,11 @@ def _optimize(runner, scenarios, params, space, law, opts, bar):
                         "feasible": int(sum(e.feasible for e in evs))})
         bar.show(evals, force=True)
     if base_eval is None:   # a budget smaller than one generation: the base file alone
-        base_eval = evaluate(_evaluate_many(runner, scenarios, params, law, [space.base])[0], c)
-        best, base_chatter = base_eval, base_eval.chatter
+        base_eval = best = ev.evaluate([space.base])[0]
         evals = 1
         history.append({"evals": 1, "generation": 0, "best": base_eval.objective, "median": base_eval.objective,
                         "best_so_far": base_eval.objective, "sigma": SIGMA0})
-    return best_x, best, base_eval, base_chatter, history, evals, popsize
+    return best_x, best, base_eval, history, evals, popsize
 
 
 def _summary(per_scenario: list[dict], constraints: Constraints) -> list[dict]:
@@ -330,7 +363,6 @@ def run(args: argparse.Namespace) -> int:
         return 2
     spec, n, seed, c = opts["spec"], opts["n"], opts["seed"], opts["constraints"]
     names = [Path(p).stem for p in args.scenarios]
-    params = [_params(sc, spec, n, seed) for sc in scenarios]
     try:
         runner = Runner(args.scheduler.strip() if args.scheduler else None, opts["chunk_runs"])
     except ClusterError as exc:
@@ -342,25 +374,27 @@ def run(args: argparse.Namespace) -> int:
           f"({args.channels} channels), {n} runs per scenario and candidate (vary {args.vary}, seed {seed}), "
           f"budget {opts['budget']} evaluations, {runner.describe()}", flush=True)
     try:
+        ev = _Evaluator(runner, scenarios, args.law, spec, n, seed, c)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")   # cma's notes on flat fitness etc. would break the progress line
-            best_x, best, base_eval, base_chatter, history, evals, popsize = _optimize(
-                runner, scenarios, params, space, args.law, opts, bar)
+            best_x, best, base_eval, history, evals, popsize = _optimize(ev, space, opts, bar)
         bar.close()
-        # what the file will hold (gains rounded to 4 digits), flown again on the tuning runs
+        # what the file will hold (gains rounded to 4 digits), flown again on the tuning runs and corners
         tuned = round_gains(space.to_controller(best_x), [p.key for p in space.parameters])
-        res = _evaluate_many(runner, scenarios, params, args.law, [base, tuned])
-        tuned_eval = evaluate(res[1], c, base_chatter)
-        improved = tuned_eval.objective < base_eval.objective
+        (b_runs, b_corners), (t_runs, t_corners) = ev.metrics([base, tuned])
+        tuned_eval = evaluate(t_runs, c, ev.base_chatter, t_corners, ev.base_corners_ok)
+        improved = tuned_eval.objective < base_eval.objective and tuned_eval.diverged == 0
         if not improved:
-            tuned, tuned_eval, res = base, base_eval, [res[0], res[0]]
-        on_tuning = [_summary(res[0], c), _summary(res[1], c)]
+            tuned, tuned_eval, t_runs, t_corners = base, base_eval, b_runs, b_corners
+        on_tuning = [_summary(b_runs, c), _summary(t_runs, c)]
+        corner_fail = (ev.corner_failures(b_corners), ev.corner_failures(t_corners),
+                       sum(len(k.seed) for k in ev.corners))
         # the held-out check: fresh runs (seed + 1), base and tuned side by side
         check = []
         if opts["check_n"]:
-            cparams = [_params(sc, spec, opts["check_n"], seed + 1) for sc in scenarios]
-            res = _evaluate_many(runner, scenarios, cparams, args.law, [base, tuned])
-            check = [_summary(res[0], c), _summary(res[1], c)]
+            cev = _Evaluator(runner, scenarios, args.law, spec, opts["check_n"], seed + 1, c, with_corners=False)
+            (cb, _), (ct, _) = cev.metrics([base, tuned])
+            check = [_summary(cb, c), _summary(ct, c)]
     except (ClusterError, ValueError) as exc:
         bar.close()
         print(f"offboard tune: {exc}", file=sys.stderr)
@@ -394,6 +428,9 @@ def run(args: argparse.Namespace) -> int:
     if check:
         print(_table(names, check[0], check[1], f"held-out check ({opts['check_n']} runs per scenario, seed "
                      f"{seed + 1})"))
+    if corner_fail[2]:
+        print(f"margin corners (--vary ranges x {c.margin:g}, {corner_fail[2]} runs): diverged base "
+              f"{corner_fail[0]}, tuned {corner_fail[1]}")
     print("gains (base -> tuned):")
     for key in space.describe(base):
         print(f"  {key:<22} {list(gains_of(base, key))} -> {list(gains_of(tuned, key))}")
@@ -408,6 +445,8 @@ def run(args: argparse.Namespace) -> int:
                "gains": {"base": space.describe(base), "tuned": space.describe(tuned)},
                "history": history,
                "tuning_runs": {"base": on_tuning[0], "tuned": on_tuning[1]},
+               "margin_corners": {"runs": corner_fail[2], "diverged_base": corner_fail[0],
+                                  "diverged_tuned": corner_fail[1]},
                "check_runs": {"base": check[0], "tuned": check[1]} if check else None}
         path = Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -234,3 +234,28 @@ def test_sweep_controller_file_flies_those_gains(tmp_path, capsys):
     shipped, detuned = (np.array(d["runs"]["smc_do"]["rmse_position_after_5s_m"]) for d in docs)
     assert np.all(detuned > 5 * shipped)
     assert main(["sweep", str(SCENARIO), "--n", "3", "--controller-file", str(tmp_path / "none.yaml")]) == 2
+
+
+def test_margin_corners_widen_the_vary_box():
+    from offboard.sweep import parse_vary
+    from offboard.tune import margin_corners
+    k = margin_corners(parse_vary("mass=+-20%,inertia=+-20%,hover_thrust=+-10%,wind_seed"), 1.5, 7)
+    assert len(k.seed) == 8 and (k.seed == 7).all()
+    assert sorted(set(np.round(k.mass, 12))) == [-0.3, 0.3] and sorted(set(np.round(k.hover_thrust, 12))) == [-0.15,
+                                                                                                           0.15]
+    assert len({(a, b, c) for a, b, c in zip(k.mass, k.inertia, k.hover_thrust)}) == 8
+    two = margin_corners(parse_vary("mass=+-20%"), 2.0, 1)
+    assert len(two.seed) == 2 and not two.inertia.any() and sorted(two.mass) == [-0.4, 0.4]
+    assert len(margin_corners(parse_vary("mass=+-20%"), 0.0, 1).seed) == 0
+
+
+def test_objective_corner_where_the_base_holds_is_infeasible():
+    c = Constraints()
+    runs = np.linspace(0.001, 0.002, 21)
+    fine = _m(np.full(2, 0.003))
+    broken = _m(np.full(2, 0.003), mx=[0.2, 80.0])
+    assert evaluate([_m(runs)], c, [0.01], [fine], [np.array([True, True])]).feasible
+    bad = evaluate([_m(runs)], c, [0.01], [broken], [np.array([True, True])])
+    assert bad.diverged == 1 and bad.objective > 1e3
+    # a corner where the base file fails too does not count against the candidate
+    assert evaluate([_m(runs)], c, [0.01], [broken], [np.array([True, False])]).feasible
