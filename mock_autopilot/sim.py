@@ -52,15 +52,6 @@ class SimResult:
     thrust_n: np.ndarray
     extra: dict = field(default_factory=dict)
 
-    def control_metrics(self) -> dict[str, float]:
-        """saturation_share (share of ticks the allocation limited) and command_chatter (RMS tick-to-tick change
-        of the normalized command), as `mock_autopilot.batch.BatchResult.metrics` has them per vehicle."""
-        sat = np.asarray(self.extra.get("saturated", []), dtype=float)
-        cmd = np.asarray(self.extra.get("command", np.zeros((0, 1))), dtype=float)
-        d = np.diff(cmd, axis=0)
-        return {"saturation_share": float(sat.mean()) if sat.size else float("nan"),
-                "command_chatter": float(np.sqrt(np.mean(np.sum(d * d, axis=1)))) if len(d) else float("nan")}
-
     def series(self) -> Series:
         """The metrics/plot view; SMC has no estimate, attitude output estimates x, y, z only."""
         channels: tuple[int, ...] = ()
@@ -115,7 +106,7 @@ def run_scenario(scenario: Scenario, law: str, output: str | None = None) -> Sim
 
     n_ticks = int(round(sf.duration_s / sf.dt_s))
     n_sub = int(round(sf.dt_s / sf.physics_dt_s))
-    rows = {k: [] for k in ("t", "p", "pr", "eta", "etar", "yawr", "dt", "dh", "u", "ua", "s", "T", "sat", "cmd")}
+    rows = {k: [] for k in ("t", "p", "pr", "eta", "etar", "yawr", "dt", "dh", "u", "ua", "s", "T")}
     model = ctrl.model
     prev_out = None
     for k in range(n_ticks):
@@ -146,21 +137,11 @@ def run_scenario(scenario: Scenario, law: str, output: str | None = None) -> Sim
         rows["ua"].append(out.u_applied)
         rows["s"].append(out.s)
         rows["T"].append(out.thrust_n)
-        rows["sat"].append(bool(out.saturated))
-        rows["cmd"].append(command_vector(out, nominal_max_torque))
     a = {k: np.asarray(v) for k, v in rows.items()}
     return SimResult(controller=law, output=output, dt_s=sf.dt_s, t_s=a["t"], position_ned_m=a["p"],
                      reference_ned_m=a["pr"], yaw_rad=a["eta"][:, 2], yaw_ref_rad=a["yawr"], euler_rad=a["eta"],
                      euler_ref_rad=a["etar"], d_true=a["dt"], d_hat=a["dh"], u=a["u"], u_applied=a["ua"],
-                     s=a["s"], thrust_n=a["T"], extra={"saturated": a["sat"], "command": a["cmd"]})
-
-
-def command_vector(out, max_torque_frd_n_m: np.ndarray) -> np.ndarray:
-    """What a tick sends, normalized (1 = full scale): thrust and torques (torque output) or thrust and the
-    attitude setpoint quaternion (attitude / rates output), for the chatter metric."""
-    if out.output == "torque":
-        return np.concatenate(([out.thrust_normalized], out.torque_frd_n_m / max_torque_frd_n_m))
-    return np.concatenate(([out.thrust_normalized], out.attitude_sp))
+                     s=a["s"], thrust_n=a["T"])
 
 
 def _applied_now(out, st: RigidBodyState, q: np.ndarray) -> np.ndarray:

@@ -40,11 +40,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-# where compiling the kernels pays (measured, docs/performance.md): `sweep` always (thousands of vehicles);
+# where compiling the kernels pays (measured, docs/performance.md): `sweep` and `tune` always (thousands of
+# vehicles);
 # `sim`, `demo` and `fly` only if the kernels are already in numba's cache (a cold compile costs 30-60 s, the
 # uncompiled run 5-10 s; the flight's uncompiled tick is well inside a 250 Hz period); the other commands and
 # `fly --dry-run` never import numba. OFFBOARD_JIT=1 / 0 overrides.
-COMPILATION = {"sweep": True, "sim": "cached", "demo": "cached", "fly": "cached"}
+COMPILATION = {"sweep": True, "tune": True, "sim": "cached", "demo": "cached", "fly": "cached"}
 
 
 def choose_compilation(argv: list[str]) -> None:

@@ -2,12 +2,13 @@
 
 A job is one `mock_autopilot.batch.run_batch` call: a scenario, the law of each run, the runs' parameters and
 optionally each run's controller settings. In-process a job is one batch; on a cluster it is cut into chunks of at
-most `chunk_runs` runs, one task each, and the chunks' per-run metrics are put back in run order. A run's result
+most `chunk_runs` runs (and at least two chunks per worker), one task each, and the chunks' per-run metrics are put back in run order. A run's result
 depends only on its own parameters and seed (every random process of a run is seeded per run, nothing is drawn per
 batch), so the per-run numbers do not depend on the chunking or on where a chunk ran (tested to 1e-12).
 
 `--scheduler local` starts a LocalCluster on this machine (one single-threaded worker process per core);
-`--scheduler tcp://HOST:8786` uses a running `dask-scheduler` whose `dask-worker`s have this package installed.
+`--scheduler tcp://HOST:8786` uses a running `dask-scheduler` whose `dask-worker`s have this package installed
+(start them with OFFBOARD_JIT=1 so they compile the kernels; a LocalCluster's workers compile as this process).
 Dask is an optional extra: `pip install ".[cluster]"`.
 """
 from __future__ import annotations
@@ -19,7 +20,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-DEFAULT_CHUNK_RUNS = 256     # runs per task: the batch reaches most of its vehicle-steps/s at a few hundred
+DEFAULT_CHUNK_RUNS = 256     # most runs per task (fewer when that leaves workers idle)
 
 
 class ClusterError(Exception):
@@ -40,43 +41,10 @@ class Job:
 
 
 def fly_chunk(scenario, laws, params, controllers, progress=None) -> dict[str, np.ndarray]:
-    """Per-run metrics (`BatchResult.metrics`) of one batch; what a cluster task runs. Torque output flies in the
-    vectorized batch simulator; other outputs (the autopilot's inner loop in the loop) run by run in the in-process
-    simulator (`mock_autopilot.sim.run_scenario`, slower), with the same metrics."""
-    if scenario.file.output != "torque":
-        return _fly_runs(scenario, laws, params, controllers, progress)
+    """Per-run metrics (`BatchResult.metrics`) of one batch; what a cluster task runs."""
     from mock_autopilot.batch import run_batch   # the bundled vehicle, only where simulating
     return run_batch(scenario, list(laws), params, progress=progress,
                      controllers=None if controllers is None else list(controllers)).metrics()
-
-
-def _fly_runs(scenario, laws, params, controllers, progress=None) -> dict[str, np.ndarray]:
-    import dataclasses
-
-    from mock_autopilot.sim import run_scenario
-    from offboard.config import ConfigError
-    from offboard.report import metrics
-    keys = ("rmse_position_m", "rmse_position_after_5s_m", "max_position_error_m", "saturation_share",
-            "command_chatter")
-    out: dict[str, list[float]] = {k: [] for k in keys}
-    n = int(params.n)
-    for i in range(n):
-        sc = params.vehicle_scenario(scenario, i)
-        if controllers is not None:
-            sc = dataclasses.replace(sc, controller=controllers[i])
-        try:
-            with np.errstate(all="ignore"):
-                res = run_scenario(sc, laws[i])
-                m = {**metrics(res.series()), **res.control_metrics()}
-        except ConfigError:
-            raise
-        except (ValueError, ArithmeticError, np.linalg.LinAlgError):   # the run blew up: it diverged
-            m = {k: math.nan for k in keys}
-        for k in keys:
-            out[k].append(float(m[k]))
-        if progress is not None:
-            progress(i + 1, n)
-    return {k: np.asarray(v, dtype=float) for k, v in out.items()}
 
 
 def chunks(n: int, chunk_runs: int) -> list[tuple[int, int]]:
@@ -111,8 +79,10 @@ class Runner:
         import logging
         try:
             if scheduler == "local":
+                from . import jit   # the workers compile (or not) as this process does
                 self._cluster = LocalCluster(n_workers=os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                                             dashboard_address=None, silence_logs=logging.ERROR)
+                                             dashboard_address=None, silence_logs=logging.ERROR,
+                                             env={"OFFBOARD_JIT": "1" if jit.COMPILED else "0"})
                 self._client = Client(self._cluster)
             else:
                 self._client = Client(scheduler, timeout="10s")
@@ -156,9 +126,11 @@ class Runner:
         from dask.distributed import as_completed
         client = self._client
         futures, where = [], {}
+        # chunks of at most chunk_runs, and at least two per worker when the jobs are small (load balance)
+        size = max(1, min(self.chunk_runs, math.ceil(sum(j.n for j in jobs) / (2 * self.workers))))
         for j, job in enumerate(jobs):
             scenario = job.scenario   # a few kB pickled into each task (a scatter per call raced its own release)
-            for c, (a, b) in enumerate(chunks(job.n, self.chunk_runs)):
+            for c, (a, b) in enumerate(chunks(job.n, size)):
                 ctrls = None if job.controllers is None else list(job.controllers[a:b])
                 fut = client.submit(fly_chunk, scenario, list(job.laws[a:b]), job.params.subset(slice(a, b)), ctrls,
                                     pure=False)

@@ -11,7 +11,6 @@ import math
 import shlex
 import sys
 import time
-import typing
 import warnings
 from pathlib import Path
 
@@ -19,12 +18,13 @@ import numpy as np
 
 from ..cluster import DEFAULT_CHUNK_RUNS, ClusterError, Job, Runner
 from ..config import ConfigError
-from ..settings import ScenarioFile, load_controller, load_scenario
+from ..settings import load_controller, load_scenario
 from ..sweep import DEFAULT_VARY, Samples, parse_vary, sample, truth_and_model
 from ..tune import (Constraints, Evaluation, ParameterSpace, controller_yaml, diverged_runs, evaluate, gains_of,
                     margin_corners, round_gains)
 from .sweep import _HELP_VARY, _number, _OneLineError, _prepare
 
+BATCH_OUTPUTS = ("torque", "attitude")   # what mock_autopilot.batch.run_batch flies
 SIGMA0 = 0.5   # initial CMA-ES step in log-space: a factor of e^0.5 = 1.65 on each gain group
 
 
@@ -37,9 +37,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--controller-file", metavar="BASE.yaml", help="start from this controller file (default: the "
                    "first scenario's)")
     p.add_argument("--law", default="smc_do", help="smc or smc_do (default smc_do): the law the gains are for")
-    p.add_argument("--output", default=None, help="attitude, rates or torque (default: the first scenario's "
-                   "output): torque flies in the vectorized batch simulator, the others run by run in the "
-                   "in-process simulator with the mock's inner loop (about 50x slower a run)")
+    p.add_argument("--output", default=None, help="torque or attitude (default: the first scenario's output): "
+                   "what the batch simulator flies; attitude runs the mock's PX4-like inner loop")
     p.add_argument("--vary", default=DEFAULT_VARY, help=_HELP_VARY)
     p.add_argument("--n-per-candidate", default="16", help="runs per scenario each candidate flies (default 16; "
                    "the same runs for every candidate)")
@@ -117,9 +116,9 @@ def _load(args, opts) -> tuple[list, object, str]:
                                     "--controller-file BASE.yaml to say which file to start from")
     scenarios = [dataclasses.replace(sc, controller=base) for sc in scenarios]
     output = args.output or scenarios[0].file.output
-    allowed = typing.get_args(typing.get_type_hints(ScenarioFile)["output"])
-    if output not in allowed:
-        raise _OneLineError(f"--output: the simulator flies {', '.join(allowed)}, not {output!r}")
+    if output not in BATCH_OUTPUTS:
+        where = "--output" if args.output else f"{scenarios[0].path}: output"
+        raise _OneLineError(f"{where}: the batch simulator flies {' or '.join(BATCH_OUTPUTS)}, not {output!r}")
     scenarios = [_prepare(sc, opts["spec"], opts["duration_s"], output) for sc in scenarios]
     return scenarios, base, output
 

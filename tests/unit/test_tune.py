@@ -204,19 +204,15 @@ def test_tune_without_out_is_one_line(capsys):
     assert "--out" in err and "\n" not in err
 
 
-def test_attitude_output_runs_one_by_one_with_the_same_metrics():
-    from mock_autopilot.sim import run_scenario
+def test_attitude_output_per_vehicle_gains():
     from offboard.cluster import fly_chunk
-    from offboard.report import metrics
     sc = _short(6.0)
     sc = dataclasses.replace(sc, file=dataclasses.replace(sc.file, output="attitude"))
     p = BatchParameters.of_scenario(sc, 2)
     other = _scaled(sc.controller, 2.0)
     m = fly_chunk(sc, ["smc_do", "smc_do"], p, [sc.controller, other])
-    single = run_scenario(sc, "smc_do")
-    assert m["rmse_position_after_5s_m"][0] == pytest.approx(metrics(single.series())["rmse_position_after_5s_m"],
-                                                             rel=0, abs=1e-12)
-    assert m["command_chatter"][0] == pytest.approx(single.control_metrics()["command_chatter"], abs=1e-12)
+    alone = fly_chunk(sc, ["smc_do"], p.subset(slice(1, 2)), [other])
+    assert m["rmse_position_after_5s_m"][1] == pytest.approx(alone["rmse_position_after_5s_m"][0], rel=0, abs=1e-12)
     assert abs(m["rmse_position_after_5s_m"][1] - m["rmse_position_after_5s_m"][0]) > 1e-4
     assert set(m) >= {"saturation_share", "command_chatter", "max_position_error_m"}
 
