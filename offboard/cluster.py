@@ -2,9 +2,10 @@
 
 A job is one `mock_autopilot.batch.run_batch` call: a scenario, the law of each run, the runs' parameters and
 optionally each run's controller settings. In-process a job is one batch; on a cluster it is cut into chunks of at
-most `chunk_runs` runs (and at least two chunks per worker), one task each, and the chunks' per-run metrics are put back in run order. A run's result
-depends only on its own parameters and seed (every random process of a run is seeded per run, nothing is drawn per
-batch), so the per-run numbers do not depend on the chunking or on where a chunk ran (tested to 1e-12).
+most `chunk_runs` runs (and at least two chunks per worker), one task each, and the chunks' per-run metrics are
+put back in run order. A run's result depends only on its own parameters and seed (every random process of a run
+is seeded per run, nothing is drawn per batch), so the per-run numbers do not depend on the chunking or on where a
+chunk ran (tested to 1e-12).
 
 `--scheduler local` starts a LocalCluster on this machine (one single-threaded worker process per core);
 `--scheduler tcp://HOST:8786` uses a running `dask-scheduler` whose `dask-worker`s have this package installed
@@ -16,7 +17,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
-from typing import Callable, Optional, Sequence
+from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
@@ -30,9 +31,9 @@ class ClusterError(Exception):
 @dataclass
 class Job:
     """One batch: runs i = 0..n-1 fly laws[i] with params row i (and controllers[i] if given)."""
-    scenario: object
+    scenario: Any                           # offboard.settings.Scenario
     laws: Sequence[str]
-    params: object                          # mock_autopilot.batch.BatchParameters
+    params: Any                             # mock_autopilot.batch.BatchParameters
     controllers: Optional[Sequence] = None  # ControllerSettings per run, or None: the scenario's
 
     @property

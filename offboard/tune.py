@@ -127,11 +127,11 @@ class ParameterSpace:
 
     def to_controller(self, x: Sequence[float]) -> ControllerSettings:
         """The controller settings of search vector x (clipped into the bounds)."""
-        x = self.clip(x)
-        if x.shape != (self.dimension,):
-            raise ValueError(f"x: shape {x.shape}, expected ({self.dimension},)")
+        xa = self.clip(x)
+        if xa.shape != (self.dimension,):
+            raise ValueError(f"x: shape {xa.shape}, expected ({self.dimension},)")
         values: dict[str, list[float]] = {}
-        for p, xi in zip(self.parameters, x):
+        for p, xi in zip(self.parameters, xa):
             vals = values.setdefault(p.key, list(gains_of(self.base, p.key)))
             lo, hi = _schema_range(p.key)
             for c in p.channels:

@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 
 from ..cluster import DEFAULT_CHUNK_RUNS, ClusterError, Job, Runner
-from ..config import ConfigError
 from ..settings import load_controller, load_scenario
 from ..sweep import DEFAULT_VARY, Samples, parse_vary, sample, truth_and_model
 from ..tune import (Constraints, Evaluation, ParameterSpace, controller_yaml, diverged_runs, evaluate, gains_of,
@@ -207,6 +206,11 @@ class _Evaluator:
         return int(sum(diverged_runs(m, self.c.divergence_m).sum() for m in corners))
 
 
+def _progress(bar: "_Bar", evals_before: int, candidates: int):
+    """The batch's progress (fraction) as evaluations on the bar."""
+    return lambda f: bar.show(evals_before + candidates * f)
+
+
 def _optimize(ev: _Evaluator, space, opts, bar):
     """CMA-ES from the base file; returns (best x, best evaluation, base evaluation, history, evals, popsize)."""
     import cma
@@ -223,7 +227,7 @@ def _optimize(ev: _Evaluator, space, opts, bar):
     while evals + popsize + (1 if base_eval is None else 0) <= budget:
         X = [np.asarray(x, dtype=float) for x in es.ask()]
         ctrls = ([space.base] if base_eval is None else []) + [space.to_controller(x) for x in X]
-        evs = ev.evaluate(ctrls, lambda f, e0=evals, k=len(ctrls): bar.show(e0 + k * f))
+        evs = ev.evaluate(ctrls, _progress(bar, evals, len(ctrls)))
         if base_eval is None:
             base_eval, evs = evs[0], evs[1:]
             best = base_eval
@@ -451,6 +455,7 @@ def run(args: argparse.Namespace) -> int:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(_finite(doc), indent=1) + "\n")
     if args.plots:
-        for p in _plot(history, names, *(check or on_tuning), args.plots):
+        before, after = check or on_tuning
+        for p in _plot(history, names, before, after, args.plots):
             print(f"plots: {p}")
     return 0
