@@ -182,9 +182,12 @@ def run(args: argparse.Namespace) -> int:
     # human messages: stdout, or (with --json-lines) one event object each
     say = (lambda s: emit({"type": "event", "text": s})) if json_lines else (lambda s: print(s, flush=True))
     log_path = args.log or ms.log_path
+    check_endpoint(endpoint)
     output_file("--log" if args.log else f"{args.mission}: log_path", log_path, say, create=not args.dry_run)
     output_file("--json", args.json, say, create=not args.dry_run)
-    check_endpoint(endpoint)
+    if ms.output == "torque":
+        say("offboard: warning: output torque: only the bundled mock takes torques (SET_ACTUATOR_CONTROL_TARGET); "
+            "on PX4 or ArduPilot fly output attitude or rates")
     if args.dry_run:
         start = traj.sample(0.0).position_ned_m
         say(f"mission {args.mission}: {ms.law} {ms.output} output at {ms.loop_rate_hz:g} Hz, "
