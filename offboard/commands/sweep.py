@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..build import LAWS
 from ..cluster import DEFAULT_CHUNK_RUNS, ClusterError, Job, Runner
 from ..config import ConfigError
 from ..settings import load_controller, load_scenario
 from ..sweep import DEFAULT_VARY, METRICS, aggregate, parse_vary, sample, table, truth_and_model
+from .preflight import output_dir, output_file
 
 _HELP_VARY = (f"what to vary, comma-separated (default {DEFAULT_VARY.replace('%', '%%')}): mass=+-P%% "
               "(true mass; the controller keeps the vehicle file's), inertia=+-P%% (true inertia, all axes), "
@@ -75,10 +75,11 @@ def _number(text: str, name: str, kind=float, lo: float | None = None, hi: float
 
 
 def _parse(args: argparse.Namespace) -> dict:
-    laws = [c.strip() for c in args.controller.split(",") if c.strip()]
-    bad = [c for c in laws if c not in LAWS]
-    if bad or not laws:
-        raise _OneLineError(f"--controller: {','.join(bad) or args.controller!r} is not one of {', '.join(LAWS)}")
+    from .sim import parse_controllers
+    try:
+        laws = parse_controllers(args.controller)
+    except ConfigError as exc:
+        raise _OneLineError(str(exc)) from None
     try:
         spec = parse_vary(args.vary)
     except ValueError as exc:
@@ -245,6 +246,8 @@ def run(args: argparse.Namespace) -> int:
         if args.controller_file:
             scenario = dataclasses.replace(scenario, controller=load_controller(args.controller_file))
         scenario = _prepare(scenario, opts["spec"], opts["duration_s"])
+        output_file("--json", args.json)
+        output_dir("--plots", args.plots)
     except _OneLineError as exc:
         print(f"offboard sweep: {exc}", file=sys.stderr)
         return 2
@@ -299,7 +302,6 @@ def run(args: argparse.Namespace) -> int:
                         **{law: {k: [None if not math.isfinite(x) else x for x in m[k].tolist()]
                                  for k in METRICS} for law, m in per_law.items()}}}
         path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(doc, indent=1) + "\n")
     if args.plots:
         print(f"plots: {_plot(per_law, args.plots, opts['geofence_m'])}")
