@@ -1,3 +1,6 @@
-from .cli import main
+"""`python -m offboard`: the `offboard` command line."""
 import sys
+
+from .cli import main
+
 sys.exit(main())

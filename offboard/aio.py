@@ -1,8 +1,7 @@
 """The event loop our programs run on: uvloop where it is installed (Linux, macOS), asyncio's own otherwise.
 
-uvloop (libuv) costs a fraction of asyncio's pure-Python selector loop per datagram and per callback: in the
-lockstep loop of mock and offboard (one UDP round trip per 4 ms state sample) it took the 30 s spiral from about
-2.9 s to 1.8 s of wall time (bench/bench_lockstep_loop.py). Everything the programs use (datagram endpoints,
+uvloop (libuv) costs a fraction of asyncio's pure-Python selector loop per datagram and per callback (the lockstep
+figures are in docs/performance.md). Everything the programs use (datagram endpoints,
 signal handlers, call_later, subprocess-free) behaves the same on both loops; the tests run the library code on
 asyncio's loop and the command-line programs on uvloop. OFFBOARD_EVENT_LOOP=asyncio forces asyncio's loop.
 """

@@ -4,9 +4,8 @@ tables, so `codec_for` checks it against pymavlink once per process (`self_check
 both ways) and hands out None, i.e. pymavlink alone, on any difference; pyproject pins pymavlink to the range
 this is tested with.
 
-Why: pymavlink's generic path costs 8-12 us to pack and 18-32 us to parse one of these messages (header object,
-bytearray concatenations, the `parse_char` state machine, field re-ordering loops); at 250 samples per second and
-1000 physics steps per second of a lockstep run that is most of the link's time.
+Why: pymavlink's generic path (header object, bytearray concatenations, the `parse_char` state machine, field
+re-ordering loops) is most of the link's time in a lockstep run; docs/performance.md has the figures.
 
 What it handles: UNSIGNED MAVLink 2 frames (incompat_flags 0) of the message ids in `HOT_IDS` (or the ids a
 `Codec` is made with). Each id's struct format, field order (`orders`, `lengths`), crc_extra and message class

@@ -1,0 +1,1 @@
+"""The `offboard` subcommands, one module each (see offboard/cli.py)."""

@@ -1,0 +1,1 @@
+"""The control law, observer, model and allocation: pure maths, no I/O."""

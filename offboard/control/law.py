@@ -21,9 +21,9 @@ observer keep their parameters and state in float arrays (slots named by module 
 and updates in place; `update` only passes them with the sample and builds the `ControlOutput`. Plain Python
 around the kernel: the acceleration-form observer (its estimate is passed in) and, with an input delay, the
 observer's history of recorded inputs. Compiled and plain-Python runs (NUMBA_DISABLE_JIT=1) agree to rounding:
-numba's libm calls may differ from CPython's in the last bit (tests/unit/test_law_compiled.py). Constructing a
-controller loads the compiled tick from the on-disk cache (~0.3 s once per process; the very first time it
-compiles, ~10 s), so no flight stalls at its first sample.
+numba's libm calls may differ from CPython's in the last bit (tests/unit/test_law_compiled.py). Whether the
+process compiles is offboard.jit's decision; when it does, constructing a controller loads (or compiles) the tick
+now, so no flight stalls at its first sample.
 """
 from __future__ import annotations
 
@@ -402,7 +402,7 @@ class SlidingModeController:
                 self._observer_params, observer_state)
 
     def _warm_up(self, observer_state: np.ndarray) -> None:
-        """Load (first time ever: compile, ~10 s) the tick now, not at the first sample of a flight: one tick at
+        """Load (first time ever: compile) the tick now, not at the first sample of a flight: one tick at
         rest on copies of the state arrays, so nothing of this controller changes."""
         zero3 = np.zeros(3)
         tick(*self._kernel_args(self.attitude_filter.state.copy(), self._state.copy(), observer_state.copy()),

@@ -137,8 +137,8 @@ RECV_BUFFER_BYTES = 65535           # the largest UDP payload
 
 def tune_datagram_transport(transport) -> None:
     """asyncio's selector datagram transport reads every datagram with recvfrom(256 KiB): a 256 KiB buffer per
-    datagram, above malloc's mmap threshold, so an mmap / munmap pair each time (~15 us, 2.4 us with 64 KiB). A
-    UDP datagram holds at most 65,535 bytes: read with that (transports without `max_size` are left alone)."""
+    datagram, above malloc's mmap threshold, so an mmap / munmap pair each time. A UDP datagram holds at most
+    65,535 bytes: read with that (transports without `max_size` are left alone)."""
     if getattr(transport, "max_size", 0) > RECV_BUFFER_BYTES:
         transport.max_size = RECV_BUFFER_BYTES
 
