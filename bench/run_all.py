@@ -23,6 +23,7 @@ BENCHES = [
     ("controller", "bench_controller.py", [], ["--ticks", "2000"]),
     ("physics", "bench_physics.py", [], []),
     ("batch", "bench_batch.py", [], []),
+    ("sweep", "bench_sweep.py", [], ["--n", "1000"]),
     ("mock", "bench_mock.py", [], []),
     ("loop_latency", "bench_loop_latency.py", [], ["--duration-s", "60"]),     # 60 s at 250 Hz
     ("flight_tick", "bench_flight_tick.py", [], []),
