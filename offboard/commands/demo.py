@@ -50,9 +50,10 @@ def demo_mission(scenario, law: str, log_path: Path) -> Mission:
 
 
 async def fly_on_mock(scenario, law: str, log_path: Path, say=lambda s: None, duration_s: float | None = None,
-                      **mock_options):
+                      on_sample=None, **mock_options):
     """One flight of `law` against a fresh lockstep mock; returns the FlightResult. `duration_s` shortens the
-    spiral; `mock_options` go to MockOptions (e.g. faults=FaultSettings(...))."""
+    spiral; `on_sample(runner, state, tick_result)` is the runner's per-sample hook; `mock_options` go to
+    MockOptions (e.g. faults=FaultSettings(...))."""
     from mock_autopilot.server import MockAutopilot, MockOptions   # the bundled mock, only here
 
     sf = scenario.file
@@ -79,13 +80,30 @@ async def fly_on_mock(scenario, law: str, log_path: Path, say=lambda s: None, du
         async with MockAutopilot(opts) as mock:
             runner = FlightRunner(mission, ctrl, traj, f"udpout://127.0.0.1:{mock.port}", str(log_path), hover,
                                   say=say, install_signals=False)
+            runner.on_sample = on_sample
             return await runner.run()
     runner = FlightRunner(mission, ctrl, traj, connect, str(log_path), hover, say=say, install_signals=False)
+    runner.on_sample = on_sample
     task = asyncio.ensure_future(runner.run())
     while runner.link.local_port == 0 and not task.done():     # listening before the mock's first datagram
         await asyncio.sleep(0.001)
     async with MockAutopilot(opts):
         return await task
+
+
+def _still_flying(law: str, period_s: float = 10.0):
+    """A runner hook that says every period_s of wall time how far the flight is (a loaded machine, or one
+    without the compiled kernels, may take a minute for a flight): the demo is never silent for long."""
+    last = [time.monotonic()]
+
+    def on_sample(runner, state, res) -> None:
+        now = time.monotonic()
+        if now - last[0] >= period_s:
+            last[0] = now
+            core = runner.core
+            print(f"  {law}: {core.phase if core is not None else 'starting'}, {state.t_s:.1f} s of simulated "
+                  f"time", flush=True)
+    return on_sample
 
 
 def _free_udp_port() -> int:
@@ -118,7 +136,7 @@ def _fly_all(args, scenario, laws, log_dir: Path, keep: bool, link_line) -> int:
     results, runs = [], []
     for law in laws:
         t0 = time.monotonic()
-        res = aio.run(fly_on_mock(scenario, law, log_dir / f"demo_{law}.csv"))
+        res = aio.run(fly_on_mock(scenario, law, log_dir / f"demo_{law}.csv", on_sample=_still_flying(law)))
         dt = time.monotonic() - t0
         if res.code != 0 or res.series is None:
             print(f"offboard: demo flight with {law} failed: {res.message}")
