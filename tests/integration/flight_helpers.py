@@ -140,13 +140,18 @@ class Pilot:
         self.sock.close()
 
 
+# wait_until's deadlines are upper bounds on waiting, never measurements: stretched so that a 2-core machine busy
+# with other work (load 8 and more has been seen) still passes; a test that goes well never waits them out
+WAIT_SLACK = 4.0
+
+
 async def wait_until(pred, timeout_s: float, what: str, step_s: float = 0.01) -> None:
     import asyncio
     import time
-    t_end = time.monotonic() + timeout_s
+    t_end = time.monotonic() + timeout_s * WAIT_SLACK
     while not pred():
         if time.monotonic() > t_end:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+            raise AssertionError(f"timed out after {timeout_s * WAIT_SLACK:g} s waiting for {what}")
         await asyncio.sleep(step_s)
 
 
