@@ -252,6 +252,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"offboard sweep: {exc}", file=sys.stderr)
         return 2
     from mock_autopilot.batch import BatchParameters   # the bundled vehicle, only when simulating
+    from .. import jit
+    if not jit.COMPILED:
+        print("offboard sweep: the kernels run uncompiled (numba is not installed: pip install \".[sim]\", or "
+              "OFFBOARD_JIT=0): about 70x slower", file=sys.stderr)
 
     laws, n = opts["laws"], opts["n"]
     samples = sample(opts["spec"], n, opts["seed"], scenario.file.seed)
