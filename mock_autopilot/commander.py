@@ -188,7 +188,8 @@ class Commander:
         self.plant = plant
         self.p = personality
         self.px4 = personality.name == "px4"
-        hover = plant.vehicle.hover_thrust
+        v = plant.vehicle
+        hover = v.hover_thrust if v.hover_thrust_param is None else v.hover_thrust_param   # what PX4 reports
         params = _px4_params(hover)
         if not self.px4:
             for prm in params:

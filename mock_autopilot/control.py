@@ -152,14 +152,17 @@ class AttitudeController:
 # --- rates ---------------------------------------------------------------------------------------------------------
 
 # RateController.params slots
-RATE_P_KP = 0           # 3: 1/s
-RATE_P_KI = 3           # 3: 1/s^2
+RATE_P_KP = 0           # 3: 1/s (acceleration units) or normalized torque per rad/s (PX4 units, times MC_*RATE_K)
+RATE_P_KI = 3           # 3: 1/s^2, or PX4's I (times K)
 RATE_P_KD = 6           # 3
-RATE_P_INT_LIMIT = 9    # 3: rad/s^2
-RATE_P_INERTIA = 12     # 3: kg m^2
+RATE_P_INT_LIMIT = 9    # 3: rad/s^2, or normalized torque (MC_RR_INT_LIM, ...)
+RATE_P_INERTIA = 12     # 3: kg m^2 (acceleration units) or N m per unit normalized torque (PX4 units)
 RATE_P_LP_HZ = 15       # D-term low-pass cutoff
 RATE_P_I_SCALE = 16     # integrator attenuation: 1 / (error at which it stops), s/rad
-RATE_NP = 17
+RATE_P_GYROSCOPIC = 17  # 1.0: add w x J w (acceleration units); 0.0: PX4 (none)
+RATE_P_GYRO_LP_HZ = 18  # > 0: 2nd-order low-pass on the rates (IMU_GYRO_CUTOFF) and on the D term's derivative
+RATE_P_YAW_LP_HZ = 19   # > 0: 1st-order low-pass on the yaw torque (MC_YAW_TQ_CUTOFF)
+RATE_NP = 20
 # RateController.x slots
 RATE_X_INT = 0          # 3: integrator, rad/s^2
 RATE_X_PREV_RATES = 3   # 3: last measured rates, rad/s
@@ -169,7 +172,13 @@ RATE_X_LP_DT = 10       # dt the low-pass factor is for (-1: none yet)
 RATE_X_LP_A = 11
 RATE_X_SAT_POS = 12     # 3: 1.0 where the mixer could give no more torque
 RATE_X_SAT_NEG = 15     # 3: 1.0 where the mixer could give no less torque
-RATE_NX = 18
+RATE_X_BQ_G = 18        # 5: biquad coefficients b0, b1, b2, a1, a2 of the rate low-pass (for RATE_X_LP_DT)
+RATE_X_BQ_D = 23        # 5: the same for the derivative low-pass
+RATE_X_GYRO_Z = 28      # 6: rate low-pass delay elements, 2 per axis
+RATE_X_DOT_Z = 34       # 6: derivative low-pass delay elements, 2 per axis
+RATE_X_YAW_A = 40       # 1st-order factor of the yaw-torque low-pass (for RATE_X_LP_DT)
+RATE_X_YAW_TQ = 41      # low-passed yaw torque, normalized (PX4 units) or rad/s^2
+RATE_NX = 42
 
 
 @njit
@@ -179,6 +188,42 @@ def rate_reset(x: np.ndarray) -> None:
         x[RATE_X_INT + i] = 0.0
         x[RATE_X_RATE_DOT + i] = 0.0
     x[RATE_X_HAS_PREV] = 0.0
+    x[RATE_X_YAW_TQ] = 0.0
+
+
+@njit
+def _biquad_coefficients(x: np.ndarray, at: int, sample_hz: float, cutoff_hz: float) -> None:
+    """PX4 math::LowPassFilter2p (2nd-order Butterworth) coefficients b0, b1, b2, a1, a2 into x[at:at + 5];
+    a cutoff at or above Nyquist: pass-through."""
+    if cutoff_hz <= 0.0 or cutoff_hz >= 0.5 * sample_hz:
+        x[at], x[at + 1], x[at + 2], x[at + 3], x[at + 4] = 1.0, 0.0, 0.0, 0.0, 0.0
+        return
+    ohm = math.tan(math.pi * cutoff_hz / sample_hz)
+    k = 2.0 * math.cos(math.pi / 4.0) * ohm
+    c = 1.0 + k + ohm * ohm
+    b0 = ohm * ohm / c
+    x[at], x[at + 1], x[at + 2] = b0, 2.0 * b0, b0
+    x[at + 3] = 2.0 * (ohm * ohm - 1.0) / c
+    x[at + 4] = (1.0 - k + ohm * ohm) / c
+
+
+@njit
+def _biquad(x: np.ndarray, c: int, z: int, v: float) -> float:
+    """One sample through the biquad with coefficients x[c:c + 5] and delay elements x[z], x[z + 1]."""
+    d0 = v - x[z] * x[c + 3] - x[z + 1] * x[c + 4]
+    out = d0 * x[c] + x[z] * x[c + 1] + x[z + 1] * x[c + 2]
+    x[z + 1] = x[z]
+    x[z] = d0
+    return out
+
+
+@njit
+def _biquad_reset(x: np.ndarray, c: int, z: int, v: float) -> None:
+    """Delay elements for a steady output v."""
+    s = x[c] + x[c + 1] + x[c + 2]
+    d = v / s if abs(s) > 1e-12 else v
+    x[z] = d
+    x[z + 1] = d
 
 
 @njit
@@ -187,17 +232,36 @@ def rate_control(p: np.ndarray, x: np.ndarray, rates_frd_rad_s: Vec3f, rates_sp_
     """Torque setpoint (N m, FRD) for measured and desired body rates (rad/s); parameters p (RATE_P_*),
     state x (RATE_X_*) updated."""
     wx, wy, wz = rates_frd_rad_s
-    if x[RATE_X_HAS_PREV] != 0.0 and dt_s > 0.0:
-        if dt_s != x[RATE_X_LP_DT]:
-            x[RATE_X_LP_DT] = dt_s
-            x[RATE_X_LP_A] = 1.0 - math.exp(-2.0 * math.pi * p[RATE_P_LP_HZ] * dt_s)
+    lp2 = p[RATE_P_GYRO_LP_HZ] > 0.0
+    if dt_s > 0.0 and dt_s != x[RATE_X_LP_DT]:
+        x[RATE_X_LP_DT] = dt_s
+        x[RATE_X_LP_A] = 1.0 - math.exp(-2.0 * math.pi * p[RATE_P_LP_HZ] * dt_s)
+        x[RATE_X_YAW_A] = 1.0 - math.exp(-2.0 * math.pi * p[RATE_P_YAW_LP_HZ] * dt_s)
+        if lp2:
+            _biquad_coefficients(x, RATE_X_BQ_G, 1.0 / dt_s, p[RATE_P_GYRO_LP_HZ])
+            _biquad_coefficients(x, RATE_X_BQ_D, 1.0 / dt_s, p[RATE_P_LP_HZ])
+    d = RATE_X_RATE_DOT
+    prev = RATE_X_PREV_RATES
+    raw = (wx, wy, wz)
+    if lp2:
+        # PX4 VehicleAngularVelocity: the rates low-passed, the derivative of the raw rates low-passed
+        if x[RATE_X_HAS_PREV] == 0.0:
+            for i in range(3):
+                _biquad_reset(x, RATE_X_BQ_G, RATE_X_GYRO_Z + 2 * i, raw[i])
+                _biquad_reset(x, RATE_X_BQ_D, RATE_X_DOT_Z + 2 * i, 0.0)
+                x[d + i] = 0.0
+        elif dt_s > 0.0:
+            for i in range(3):
+                x[d + i] = _biquad(x, RATE_X_BQ_D, RATE_X_DOT_Z + 2 * i, (raw[i] - x[prev + i]) / dt_s)
+        wx = _biquad(x, RATE_X_BQ_G, RATE_X_GYRO_Z, raw[0])
+        wy = _biquad(x, RATE_X_BQ_G, RATE_X_GYRO_Z + 2, raw[1])
+        wz = _biquad(x, RATE_X_BQ_G, RATE_X_GYRO_Z + 4, raw[2])
+    elif x[RATE_X_HAS_PREV] != 0.0 and dt_s > 0.0:
         a = x[RATE_X_LP_A]
-        d = RATE_X_RATE_DOT
-        prev = RATE_X_PREV_RATES
         x[d] += a * ((wx - x[prev]) / dt_s - x[d])
         x[d + 1] += a * ((wy - x[prev + 1]) / dt_s - x[d + 1])
         x[d + 2] += a * ((wz - x[prev + 2]) / dt_s - x[d + 2])
-    x[RATE_X_PREV_RATES], x[RATE_X_PREV_RATES + 1], x[RATE_X_PREV_RATES + 2] = wx, wy, wz
+    x[prev], x[prev + 1], x[prev + 2] = raw
     x[RATE_X_HAS_PREV] = 1.0
     ex = rates_sp_frd_rad_s[0] - wx
     ey = rates_sp_frd_rad_s[1] - wy
@@ -205,6 +269,9 @@ def rate_control(p: np.ndarray, x: np.ndarray, rates_frd_rad_s: Vec3f, rates_sp_
     ox = p[RATE_P_KP] * ex + x[RATE_X_INT] - p[RATE_P_KD] * x[RATE_X_RATE_DOT]
     oy = p[RATE_P_KP + 1] * ey + x[RATE_X_INT + 1] - p[RATE_P_KD + 1] * x[RATE_X_RATE_DOT + 1]
     oz = p[RATE_P_KP + 2] * ez + x[RATE_X_INT + 2] - p[RATE_P_KD + 2] * x[RATE_X_RATE_DOT + 2]
+    if p[RATE_P_YAW_LP_HZ] > 0.0:
+        x[RATE_X_YAW_TQ] += x[RATE_X_YAW_A] * (oz - x[RATE_X_YAW_TQ])
+        oz = x[RATE_X_YAW_TQ]
     if update_integral and dt_s > 0.0:
         err = (ex, ey, ez)
         for i in range(3):
@@ -218,27 +285,53 @@ def rate_control(p: np.ndarray, x: np.ndarray, rates_frd_rad_s: Vec3f, rates_sp_
                 lim = p[RATE_P_INT_LIMIT + i]
                 x[RATE_X_INT + i] = -lim if v < -lim else (lim if v > lim else v)
     jx, jy, jz = p[RATE_P_INERTIA], p[RATE_P_INERTIA + 1], p[RATE_P_INERTIA + 2]
+    if p[RATE_P_GYROSCOPIC] == 0.0:
+        return (jx * ox, jy * oy, jz * oz)
     return (jx * ox + (jz - jy) * wy * wz,
             jy * oy + (jx - jz) * wz * wx,
             jz * oz + (jy - jx) * wx * wy)
 
 
+def px4_torque_scale_n_m(vehicle: VehicleSettings) -> Vec3f:
+    """N m per unit of PX4's normalized torque on each body axis, as PX4's control allocator scales it for a quad-X
+    (ControlAllocationPseudoInverse: roll and pitch columns normalized to the larger of the two norms, so a unit
+    roll/pitch command moves the motors by +-1/sqrt(2); yaw column to its largest entry, +-1)."""
+    t = vehicle.max_thrust_per_rotor_n
+    arm = min(vehicle.rotor_x_m, vehicle.rotor_y_m)
+    rp = 2.0 * math.sqrt(2.0) * t * arm
+    return (rp, rp, 4.0 * vehicle.yaw_moment_per_thrust_m * t)
+
+
 class RateController:
-    """PX4-like body-rate PID -> angular acceleration, then torque = J alpha + w x J w (N m, FRD).
+    """PX4-like body-rate PID -> angular acceleration, then torque = J alpha + w x J w (N m, FRD); or, with
+    `rate_units: px4`, PX4's RateControl on normalized torque (gains times MC_*RATE_K) scaled to N m as PX4's
+    allocator does for this rotor geometry (`px4_torque_scale_n_m`).
 
     The D term acts on the measured rate's derivative (low-passed, as PX4's D-term filter); the integrator has
-    PX4's anti-windup: frozen in the direction of mixer saturation, attenuated at large errors, clamped."""
+    PX4's anti-windup: frozen in the direction of mixer saturation, attenuated at large errors, clamped. With
+    gyro_cutoff_hz > 0 the rates are low-passed (2nd order) before the PID, as PX4's IMU_GYRO_CUTOFF."""
 
     def __init__(self, settings: InnerLoopSettings, inertia_kg_m2: Sequence[float],
-                 d_term_lp_hz: float = 30.0) -> None:
+                 d_term_lp_hz: float | None = None, vehicle: VehicleSettings | None = None) -> None:
         self.settings = settings
         p = np.zeros(RATE_NP)
-        p[RATE_P_KP:RATE_P_KP + 3] = float3(settings.rate_p)
-        p[RATE_P_KI:RATE_P_KI + 3] = float3(settings.rate_i)
-        p[RATE_P_KD:RATE_P_KD + 3] = float3(settings.rate_d)
+        px4 = settings.rate_units == "px4"
+        k = float3(settings.rate_k) if px4 else (1.0, 1.0, 1.0)
+        p[RATE_P_KP:RATE_P_KP + 3] = [g * kk for g, kk in zip(float3(settings.rate_p), k)]
+        p[RATE_P_KI:RATE_P_KI + 3] = [g * kk for g, kk in zip(float3(settings.rate_i), k)]
+        p[RATE_P_KD:RATE_P_KD + 3] = [g * kk for g, kk in zip(float3(settings.rate_d), k)]
         p[RATE_P_INT_LIMIT:RATE_P_INT_LIMIT + 3] = float3(settings.rate_integrator_limit)
-        p[RATE_P_INERTIA:RATE_P_INERTIA + 3] = float3(inertia_kg_m2)
-        p[RATE_P_LP_HZ] = d_term_lp_hz
+        if px4:
+            if vehicle is None:
+                raise ValueError("rate_units: px4 needs the vehicle (its rotor geometry scales the torque)")
+            p[RATE_P_INERTIA:RATE_P_INERTIA + 3] = px4_torque_scale_n_m(vehicle)
+            p[RATE_P_GYROSCOPIC] = 0.0
+            p[RATE_P_YAW_LP_HZ] = settings.yaw_torque_cutoff_hz
+        else:
+            p[RATE_P_INERTIA:RATE_P_INERTIA + 3] = float3(inertia_kg_m2)
+            p[RATE_P_GYROSCOPIC] = 1.0
+        p[RATE_P_LP_HZ] = float(settings.d_term_cutoff_hz if d_term_lp_hz is None else d_term_lp_hz)
+        p[RATE_P_GYRO_LP_HZ] = settings.gyro_cutoff_hz
         p[RATE_P_I_SCALE] = 1.0 / math.radians(400.0)
         self.params = p
         self.x = np.zeros(RATE_NX)

@@ -49,7 +49,13 @@ X_FORCE_EXT_NED = 33        # 3: disturbance force, N
 X_TORQUE_EXT_FRD = 36       # 3: disturbance torque, N m
 X_WIND_NED = 39             # 3: wind, m/s
 X_STEPS = 42
-N_X = 43
+X_CTRL_EVERY = 43           # inner loops + mixer run every this many physics steps (PX4 SIH: its 4 ms step)
+X_CTRL_LEFT = 44            # physics steps left until the next inner-loop run (the motor commands are held)
+X_HAS_ATT_ERR = 45          # 1.0: the loops fly on the estimated attitude q (x) X_ATT_ERR (estimator.py)
+X_ATT_ERR = 46              # 4: attitude estimate error, body frame quaternion
+X_OUTPUT_DELAY = 50         # 1.0: the motors get each inner-loop run's commands one run later (PX4 SIH's step)
+X_CMD_PENDING = 51          # 4: the motor commands of the last run, for the next one
+N_X = 55
 
 _MODE_CODES = {"off": MODE_OFF, "attitude": MODE_ATTITUDE, "rates": MODE_RATES, "torque": MODE_TORQUE,
                "position": MODE_POSITION}
@@ -66,6 +72,7 @@ def plant_step(mode: int, dt_s: float, thrust_full_n: float, x: np.ndarray, dyn_
     ran_out, force, torque_ext, wind = disturbance_update(dist_p, dryden_x, noise, dyn_x[X_T_S])
     if ran_out:
         return True
+    step_dt_s = dt_s
     _put3(x, X_FORCE_EXT_NED, force)
     _put3(x, X_TORQUE_EXT_FRD, torque_ext)
     _put3(x, X_WIND_NED, wind)
@@ -73,12 +80,27 @@ def plant_step(mode: int, dt_s: float, thrust_full_n: float, x: np.ndarray, dyn_
         cmd = (0.0, 0.0, 0.0, 0.0)
         thrust_n = 0.0
         torque = (0.0, 0.0, 0.0)
+        x[X_CTRL_LEFT] = 0.0
+        for i in range(4):
+            x[X_CMD_PENDING + i] = 0.0
+    elif x[X_CTRL_LEFT] > 0.0:
+        # between two inner-loop runs: the motor commands of the last run are held
+        x[X_CTRL_LEFT] -= 1.0
+        cmd = (x[X_MOTOR_CMD], x[X_MOTOR_CMD + 1], x[X_MOTOR_CMD + 2], x[X_MOTOR_CMD + 3])
+        thrust_n = x[X_THRUST_N]
+        torque = _get3(x, X_TORQUE_FRD)
     else:
+        every = x[X_CTRL_EVERY]
+        if every > 1.0:
+            x[X_CTRL_LEFT] = every - 1.0
+            dt_s = dt_s * every
         rates = _get3(dyn_x, X_RATES_FRD_RAD_S)
         if mode == MODE_TORQUE:
             torque_sp = _get3(x, X_TORQUE_SP_FRD)
         else:
             q = (dyn_x[X_QUAT], dyn_x[X_QUAT + 1], dyn_x[X_QUAT + 2], dyn_x[X_QUAT + 3])
+            if x[X_HAS_ATT_ERR] != 0.0:
+                q = _qmul4(q, (x[X_ATT_ERR], x[X_ATT_ERR + 1], x[X_ATT_ERR + 2], x[X_ATT_ERR + 3]))
             if mode == MODE_POSITION:
                 q_sp, thrust_norm = position_control(
                     pos_p, pos_x, dt_s, _get3(dyn_x, X_POS_NED_M), _get3(dyn_x, X_VEL_NED_M_S), x[X_YAW_SP],
@@ -102,13 +124,29 @@ def plant_step(mode: int, dt_s: float, thrust_full_n: float, x: np.ndarray, dyn_
             for i in range(3):
                 rate_x[RATE_X_SAT_POS + i] = mix_x[MIX_X_SAT_POS + i]
                 rate_x[RATE_X_SAT_NEG + i] = mix_x[MIX_X_SAT_NEG + i]
+        if x[X_OUTPUT_DELAY] != 0.0:
+            new = cmd
+            cmd = (x[X_CMD_PENDING], x[X_CMD_PENDING + 1], x[X_CMD_PENDING + 2], x[X_CMD_PENDING + 3])
+            for i in range(4):
+                x[X_CMD_PENDING + i] = new[i]
     for i in range(4):
         x[X_MOTOR_CMD + i] = cmd[i]
     x[X_THRUST_N] = thrust_n
     _put3(x, X_TORQUE_FRD, torque)
-    rigid_body_step(dyn_p, dyn_x, dt_s, cmd, force, torque_ext, wind)
+    rigid_body_step(dyn_p, dyn_x, step_dt_s, cmd, force, torque_ext, wind)
     x[X_STEPS] += 1.0
     return False
+
+
+@njit
+def _qmul4(a: tuple[float, float, float, float], b: tuple[float, float, float, float]
+           ) -> tuple[float, float, float, float]:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
 
 
 @njit
@@ -196,13 +234,17 @@ class Plant:
         self._dt_s = float(physics_dt_s)
         self.dynamics = QuadrotorDynamics(vehicle, position_ned_m, yaw_rad)
         self.attitude_controller = AttitudeController(vehicle.inner_loop)
-        self.rate_controller = RateController(vehicle.inner_loop, vehicle.inertia_kg_m2)
+        self.rate_controller = RateController(vehicle.inner_loop, vehicle.inertia_kg_m2, vehicle=vehicle)
         self.mixer = Mixer(vehicle)
         self.position_controller = PositionController(vehicle)
         self._thrust_full_n = float(vehicle.max_total_thrust_n)
         self._tau_scale = tuple(float(v) for v in vehicle.max_torque_frd_n_m)
         self._yaw_held = False
         self.x = np.zeros(N_X)
+        rate_hz = float(vehicle.inner_loop.control_rate_hz)
+        self.x[X_CTRL_EVERY] = max(1.0, float(round(1.0 / (rate_hz * self._dt_s)))) if rate_hz > 0.0 else 1.0
+        self.x[X_ATT_ERR] = 1.0
+        self.x[X_OUTPUT_DELAY] = 1.0 if vehicle.inner_loop.output_delay else 0.0
         inputs = self.disturbances if self.disturbances is not None else Disturbances()
         self._refill_noise = inputs.refill_noise
         self._kernel_args = (self.x, self.dynamics.params, self.dynamics.x, self.attitude_controller.params,
@@ -319,6 +361,15 @@ class Plant:
             self.step()
 
     # --- outputs ---------------------------------------------------------------------------------------------------
+
+    def set_attitude_error(self, dq_frd: Sequence[float] | None) -> None:
+        """The loops fly on the estimated attitude q_true (x) dq_frd (a unit quaternion, body frame; see
+        estimator.py); None: on the truth."""
+        if dq_frd is None:
+            self.x[X_HAS_ATT_ERR] = 0.0
+            return
+        self.x[X_ATT_ERR:X_ATT_ERR + 4] = float4(dq_frd)
+        self.x[X_HAS_ATT_ERR] = 1.0
 
     @property
     def t_s(self) -> float:

@@ -11,7 +11,10 @@ Streams (PX4 mavlink_main.cpp MAVLINK_MODE_ONBOARD rates; change them with MAV_C
   with each sample, so it is not sent twice, and ODOMETRY only ever goes out in a sample while samples stream.
   In lockstep a sample is one datagram, with whatever else the steps up to it emitted; it closes its datagram
   (server.py packetises: the other streams due at its instant go out in the next one).
-  ODOMETRY: frame LOCAL_NED, child frame BODY_FRD, position NED, velocity in body FRD (as PX4), body rates.
+  ODOMETRY: frame LOCAL_NED, child frame BODY_FRD, position NED, velocity in body FRD (as PX4), body rates,
+  reset_counter from the estimator model.
+Position, velocity and attitude are the vehicle's estimate (estimator.py: the truth plus EKF-like errors) when its
+vehicle file models one (`estimator:`), else the truth; the autopilot's own loops then fly on the estimated attitude.
   LOCAL_POSITION_NED: position and velocity NED.
 
 True disturbance (mock only, for logs and plots): DEBUG_VECT name "DIST_F" = disturbance force in N, world NED
@@ -25,6 +28,7 @@ from typing import TYPE_CHECKING, Callable
 
 from pymavlink.dialects.v20 import common as mav
 
+from .estimator import Estimator, is_modelled
 from .dynamics import X_POS_NED_M as _P, X_QUAT as _Q, X_RATES_FRD_RAD_S as _W, X_VEL_NED_M_S as _V
 
 if TYPE_CHECKING:
@@ -97,6 +101,8 @@ class Streams:
         self._snap: list | None = None               # plant state read once per run (see _state)
         self._in_run = False
         self._cos_lat = math.cos(math.radians(server.options.home_lat_deg))
+        est = server.vehicle.estimator
+        self.estimator = Estimator(est, server.seed) if is_modelled(est) else None
         self._active: list = []
         self._activate()
 
@@ -105,7 +111,14 @@ class Streams:
         one per field group and message."""
         s = self._snap
         if s is None:
-            s = self.plant.dynamics.x.tolist()
+            est = self.estimator
+            if est is None:
+                s = self.plant.dynamics.x.tolist()
+            else:
+                truth = self.plant.dynamics.x
+                est.advance(self._srv.t_us * 1e-6, truth)
+                self.plant.set_attitude_error(est.attitude_error_quat)   # the loops fly on the estimate too
+                s = est.estimate(truth).tolist()
             if self._in_run:
                 self._snap = s
         return s
@@ -251,7 +264,8 @@ class Streams:
         vby = r01 * vn + r11 * ve + r21 * vd
         vbz = r02 * vn + r12 * ve + r22 * vd
         fields = (self._srv.t_us, mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_FRD, px, py, pz, (w, x, y, z),
-                  vbx, vby, vbz, p, q, r, _NAN21, _NAN21, 0, mav.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+                  vbx, vby, vbz, p, q, r, _NAN21, _NAN21,
+                  0 if self.estimator is None else self.estimator.reset_counter, mav.MAV_ESTIMATOR_TYPE_NAIVE, 100)
         self._send_fields(MSG_ODOM, fields)
         return MSG_ODOM, fields
 

@@ -35,6 +35,22 @@ class InnerLoopSettings:
                                 min=1.0, max=2000.0, shape=3)
     yaw_weight: float = spec("-", "yaw priority against tilt in the attitude error (MC_YAW_WEIGHT)", 0.4,
                              min=0.0, max=1.0)
+    rate_units: Literal["acceleration", "px4"] = spec(
+        "", "acceleration: rate_p/i/d give angular acceleration (torque = J alpha + w x J w); px4: they are PX4's "
+        "MC_*RATE_P/I/D on normalized torque (times rate_k), as PX4's allocator scales it for this rotor geometry",
+        "acceleration")
+    rate_k: Vec3 = spec("-", "rate-controller output gain (MC_ROLLRATE_K, MC_PITCHRATE_K, MC_YAWRATE_K); px4 units "
+                        "only", [1.0, 1.0, 1.0], min=0.0, max=10.0, shape=3)
+    control_rate_hz: float = spec("Hz", "rate of the attitude/rate loops and the mixer (PX4 SIH: 250, its simulator "
+                                  "step); 0: every physics step", 0.0, min=0.0, max=10000.0)
+    output_delay: bool = spec("", "the motors get the loops' commands one control period later (PX4 SIH: its "
+                              "simulator reads the actuator outputs of the previous step)", False)
+    gyro_cutoff_hz: float = spec("Hz", "low-pass on the body rates the rate loop uses (IMU_GYRO_CUTOFF, 2nd order); "
+                                 "0: none", 0.0, min=0.0, max=1000.0)
+    yaw_torque_cutoff_hz: float = spec("Hz", "1st-order low-pass on the yaw torque (MC_YAW_TQ_CUTOFF); px4 units "
+                                       "only, 0: none", 0.0, min=0.0, max=1000.0)
+    d_term_cutoff_hz: float = spec("Hz", "low-pass on the rate derivative of the D term (IMU_DGYRO_CUTOFF; 2nd order "
+                                   "when gyro_cutoff_hz > 0, else 1st order)", 30.0, min=0.1, max=1000.0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -58,6 +74,36 @@ class PositionLoopSettings:
                                    "(MPC_THR_XY_MARG)", 0.3, min=0.0, max=0.5)
     velocity_derivative_lp_hz: float = spec("Hz", "low-pass cutoff of the velocity derivative (MPC_VELD_LP)",
                                             5.0, min=0.1, max=100.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class EstimatorSettings:
+    """The mock's model of the autopilot's state estimate (PX4: EKF2) between the simulated truth and the telemetry:
+    first-order Gauss-Markov error processes (std, correlation time) on position, velocity and attitude, white
+    velocity noise, a latency, and estimator resets announced by ODOMETRY's reset_counter. Seeded (the mock's
+    seed). All stds zero (the default): the telemetry is the truth."""
+    position_error_std_m: Vec3 = spec("m", "std of the position error, NED", [0.0, 0.0, 0.0], min=0.0, max=100.0,
+                                      shape=3)
+    position_error_tau_s: Vec3 = spec("s", "correlation time of the position error", [3.0, 3.0, 5.0], min=0.01,
+                                      max=10000.0, shape=3)
+    velocity_error_std_m_s: Vec3 = spec("m/s", "std of the velocity error, NED (independent of the position error, "
+                                        "as EKF2's)", [0.0, 0.0, 0.0], min=0.0, max=100.0, shape=3)
+    velocity_error_tau_s: Vec3 = spec("s", "correlation time of the velocity error", [3.0, 3.0, 3.0], min=0.01,
+                                      max=10000.0, shape=3)
+    velocity_noise_m_s: Vec3 = spec("m/s", "white noise on the velocity, NED (std per estimator step)",
+                                    [0.0, 0.0, 0.0], min=0.0, max=10.0, shape=3)
+    attitude_error_std_deg: Vec3 = spec("deg", "std of the attitude error about the body roll, pitch and yaw axes",
+                                        [0.0, 0.0, 0.0], min=0.0, max=90.0, shape=3)
+    attitude_error_tau_s: Vec3 = spec("s", "correlation time of the attitude error", [5.0, 5.0, 20.0], min=0.01,
+                                      max=10000.0, shape=3)
+    latency_s: float = spec("s", "age of the estimate (the truth that long ago, extrapolated back linearly)", 0.0,
+                            min=0.0, max=0.5)
+    step_s: float = spec("s", "estimator output step (PX4 SIH: 0.004)", 0.004, min=0.0005, max=0.1)
+    reset_after_liftoff_s: float = spec("s", "an estimator reset (reset_counter + 1) this long after the first "
+                                        "lift-off; 0: none", 0.0, min=0.0, max=3600.0)
+    reset_position_jump_m: float = spec("m", "std of the position jump at a reset, per axis", 0.0, min=0.0,
+                                        max=100.0)
+    reset_counter_at_boot: int = spec("-", "ODOMETRY reset_counter before the first reset", 0, min=0, max=200)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -86,6 +132,10 @@ class VehicleSettings:
                                min=1.0, max=89.0)
     inner_loop: InnerLoopSettings = section(InnerLoopSettings, "PX4-like inner loops of the mock")
     position_loop: PositionLoopSettings = section(PositionLoopSettings, "PX4-like position controller of the mock")
+    estimator: EstimatorSettings = section(EstimatorSettings, "the mock's model of the autopilot's state estimate")
+    hover_thrust_param: Optional[float] = spec("-", "the hover thrust the mock's autopilot reports (MPC_THR_HOVER); "
+                                               "default: the true one, mass g / full thrust", None, min=0.05,
+                                               max=0.9)
 
     @property
     def max_total_thrust_n(self) -> float:

@@ -1,5 +1,7 @@
 # The paper's spiral on PX4 v1.16 SITL with the SIH quadrotor (../shared/sitl: run-sih WORKDIR 0 2).
 # Run: offboard fly configs/missions/px4_sih.yaml --connect udpin://0.0.0.0:14540
+# Its mock twin (PX4's loops, SIH's physics, an EKF2-like estimate; docs/mock.md):
+#   mock-autopilot --vehicle configs/vehicles/sih_quad.yaml [--scenario configs/scenarios/sih_wind.yaml]
 vehicle: ../vehicles/sih_quad.yaml
 controller: ../controllers/px4_sih.yaml
 law: smc_do

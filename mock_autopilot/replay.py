@@ -1,0 +1,186 @@
+"""Replay recorded SET_ATTITUDE_TARGET sequences into the mock's plant, in process (no sockets), and measure the
+answer as ../shared/px4-sih-data measures PX4's: step delay / rise / overshoot, local sine fits of a chirp, the
+estimate's error. Used by the calibration tests (tests/unit/test_px4_calibration.py) and `python -m
+mock_autopilot.replay` (the mock-vs-PX4 table of docs/mock.md).
+
+Setpoint tables are dicts of numpy arrays with the dataset's column names (`sp_t_sync_s`, `sp_type_mask`,
+`sp_q_w..sp_q_z`, `sp_thrust`, `sp_rate_x_rad_s..sp_rate_z_rad_s`, ...); times are autopilot time (s). Euler
+angles ZYX; world NED, body FRD.
+"""
+from __future__ import annotations
+
+import csv
+import gzip
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from offboard.frames import GRAVITY_M_S2
+from offboard.settings import VehicleSettings
+
+from .dynamics import X_POS_NED_M, X_QUAT, X_RATES_FRD_RAD_S, X_VEL_NED_M_S
+from .estimator import Estimator, is_modelled
+from .plant import Plant
+
+ATTITUDE_IGNORE = 128   # SET_ATTITUDE_TARGET type_mask bit: body rates are the setpoint
+
+
+def load_table(path: str | Path) -> dict[str, np.ndarray]:
+    """A (gzip-)CSV with a header row as {column: array}; numeric columns as float (empty = NaN)."""
+    path = Path(path)
+    opener = gzip.open if path.suffix == ".gz" else open
+    with opener(path, "rt", newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader)
+        rows = list(reader)
+    out: dict[str, np.ndarray] = {}
+    for i, name in enumerate(header):
+        col = [r[i] for r in rows]
+        try:
+            out[name] = np.array([float(c) if c != "" else math.nan for c in col])
+        except ValueError:
+            out[name] = np.array(col)
+    return out
+
+
+def euler_zyx(q: np.ndarray) -> np.ndarray:
+    """(n, 4) quaternions [w, x, y, z] -> (n, 3) roll, pitch, yaw (rad)."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.stack((roll, pitch, yaw), axis=1)
+
+
+@dataclass
+class Replay:
+    """The mock's answer sampled every sample_dt_s: truth and estimate (arrays (n, k))."""
+    t_s: np.ndarray
+    q_true: np.ndarray
+    q_est: np.ndarray
+    rates_frd_rad_s: np.ndarray
+    position_true_ned_m: np.ndarray
+    position_est_ned_m: np.ndarray
+    velocity_true_ned_m_s: np.ndarray
+    velocity_est_ned_m_s: np.ndarray
+
+    @property
+    def euler_est_rad(self) -> np.ndarray:
+        return euler_zyx(self.q_est)
+
+    @property
+    def euler_true_rad(self) -> np.ndarray:
+        return euler_zyx(self.q_true)
+
+
+def replay(vehicle: VehicleSettings, sp: dict[str, np.ndarray], t_start_s: float, t_end_s: float,
+           seed: int = 1, physics_dt_s: float = 0.001, sample_dt_s: float = 0.004,
+           wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Replay:
+    """Fly the setpoints sent in [t_start_s, t_end_s) (autopilot time) into the mock's plant, from a steady
+    hover at 2 m with the attitude of the first setpoint's heading; each setpoint acts from the physics step at
+    its send time. The estimate comes from the vehicle's estimator model (seeded)."""
+    from .disturbance import ConstantWind, Disturbances
+
+    t_sp = sp["sp_t_sync_s"]
+    sel = np.nonzero((t_sp >= t_start_s) & (t_sp < t_end_s))[0]
+    if sel.size == 0:
+        raise ValueError(f"no setpoints in [{t_start_s}, {t_end_s}) s")
+    i0 = sel[0]
+    yaw0 = math.atan2(2.0 * (sp["sp_q_w"][i0] * sp["sp_q_z"][i0] + sp["sp_q_x"][i0] * sp["sp_q_y"][i0]),
+                      1.0 - 2.0 * (sp["sp_q_y"][i0] ** 2 + sp["sp_q_z"][i0] ** 2))
+    dist = Disturbances(wind=ConstantWind(wind_ned_m_s)) if any(wind_ned_m_s) else None
+    plant = Plant(vehicle, dist, position_ned_m=(0.0, 0.0, -2.0), yaw_rad=yaw0, physics_dt_s=physics_dt_s)
+    hover_rotor_n = vehicle.mass_kg * GRAVITY_M_S2 / 4.0
+    plant.dynamics.reset((0.0, 0.0, -2.0), yaw0, motor_thrust_n=[hover_rotor_n] * 4)
+    plant.dynamics.x[X_VEL_NED_M_S:X_VEL_NED_M_S + 3] = [-float(w) for w in wind_ned_m_s]   # drifting with the air
+    est = Estimator(vehicle.estimator, seed) if is_modelled(vehicle.estimator) else None
+    n_steps = int(round((t_end_s - t_start_s) / physics_dt_s))
+    every = max(1, int(round(sample_dt_s / physics_dt_s)))
+    step_of = np.round((t_sp[sel] - t_start_s) / physics_dt_s).astype(int)
+    rows: dict[str, list] = {k: [] for k in ("t", "qt", "qe", "w", "pt", "pe", "vt", "ve")}
+    j = 0
+    dyn_x = plant.dynamics.x
+    for k in range(n_steps):
+        while j < sel.size and step_of[j] <= k:
+            i = sel[j]
+            if int(sp["sp_type_mask"][i]) & ATTITUDE_IGNORE:
+                plant.set_rates_target((sp["sp_rate_x_rad_s"][i], sp["sp_rate_y_rad_s"][i],
+                                        sp["sp_rate_z_rad_s"][i]), sp["sp_thrust"][i])
+            else:
+                plant.set_attitude_target((sp["sp_q_w"][i], sp["sp_q_x"][i], sp["sp_q_y"][i], sp["sp_q_z"][i]),
+                                          sp["sp_thrust"][i])
+            j += 1
+        t = t_start_s + k * physics_dt_s
+        if est is not None:
+            est.advance(t - t_start_s, dyn_x)
+            plant.set_attitude_error(est.attitude_error_quat)
+        if k % every == 0:
+            s = est.estimate(dyn_x) if est is not None else dyn_x
+            rows["t"].append(t)
+            rows["qt"].append(dyn_x[X_QUAT:X_QUAT + 4].copy())
+            rows["qe"].append(s[X_QUAT:X_QUAT + 4].copy())
+            rows["w"].append(dyn_x[X_RATES_FRD_RAD_S:X_RATES_FRD_RAD_S + 3].copy())
+            rows["pt"].append(dyn_x[X_POS_NED_M:X_POS_NED_M + 3].copy())
+            rows["pe"].append(s[X_POS_NED_M:X_POS_NED_M + 3].copy())
+            rows["vt"].append(dyn_x[X_VEL_NED_M_S:X_VEL_NED_M_S + 3].copy())
+            rows["ve"].append(s[X_VEL_NED_M_S:X_VEL_NED_M_S + 3].copy())
+        plant.step()
+    a = {k: np.asarray(v) for k, v in rows.items()}
+    return Replay(a["t"], a["qt"], a["qe"], a["w"], a["pt"], a["pe"], a["vt"], a["ve"])
+
+
+# --- metrics (as ../shared/px4-sih-data/README.md defines them) -----------------------------------------------------
+
+@dataclass
+class StepMetrics:
+    step: float          # commanded step minus the measured baseline (units of the signal)
+    delay_s: float       # first crossing of 5 % of the step
+    rise_s: float        # 10 -> 90 %
+    overshoot_pct: float
+
+
+def step_metrics(t_s: np.ndarray, y: np.ndarray, t_step_s: float, command: float, hold_s: float) -> StepMetrics:
+    """Baseline = mean over the 0.1 s before the step; delay = first crossing of 5 % of (command - baseline);
+    rise = 10 -> 90 %; overshoot = peak beyond the command within the hold, % of the step."""
+    before = (t_s >= t_step_s - 0.1) & (t_s < t_step_s)
+    base = float(np.mean(y[before]))
+    step = command - base
+    hold = (t_s >= t_step_s) & (t_s < t_step_s + hold_s)
+    tt, rel = t_s[hold] - t_step_s, (y[hold] - base) / step
+
+    def first(level: float) -> float:
+        idx = np.nonzero(rel >= level)[0]
+        if idx.size == 0:
+            return math.nan
+        i = idx[0]
+        if i == 0:
+            return float(tt[0])
+        return float(tt[i - 1] + (level - rel[i - 1]) * (tt[i] - tt[i - 1]) / (rel[i] - rel[i - 1]))
+
+    return StepMetrics(step, first(0.05), first(0.9) - first(0.1), max(0.0, float(rel.max()) - 1.0) * 100.0)
+
+
+def chirp_response(t_s: np.ndarray, u: np.ndarray, y: np.ndarray, t0_s: float, f0_hz: float, rate_hz_s: float,
+                   f_hz: float, t_end_s: float) -> tuple[float, float]:
+    """(gain, phase deg in (-360, 0]) of y relative to u at f_hz of the chirp sin(2 pi (f0 (t - t0) + rate/2
+    (t - t0)^2)): least-squares fits of offset + slope + the chirp's own sine and cosine over 1.5 periods (at
+    least 0.5 s) around the time the chirp passes f_hz, clipped to [t0_s, t_end_s]."""
+    tc = t0_s + (f_hz - f0_hz) / rate_hz_s
+    half = 0.5 * max(1.5 / f_hz, 0.5)
+    m = (t_s >= max(t0_s, tc - half)) & (t_s < min(t_end_s, tc + half))
+    t = t_s[m]
+    tau = t - t0_s
+    ph = 2.0 * math.pi * (f0_hz * tau + 0.5 * rate_hz_s * tau * tau)
+    basis = np.stack((np.ones_like(t), t - t.mean(), np.sin(ph), np.cos(ph)), axis=1)
+    cu = np.linalg.lstsq(basis, u[m], rcond=None)[0]
+    cy = np.linalg.lstsq(basis, y[m], rcond=None)[0]
+    # a sin + b cos = Im((a + i b) e^{i ph}): the complex amplitude is a + i b
+    ratio = complex(cy[2], cy[3]) / complex(cu[2], cu[3])
+    phase = math.degrees(math.atan2(ratio.imag, ratio.real))
+    while phase > 0.0:
+        phase -= 360.0
+    while phase <= -360.0:
+        phase += 360.0
+    return abs(ratio), phase
