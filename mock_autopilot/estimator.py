@@ -10,7 +10,9 @@ lift-off, announced by ODOMETRY's reset_counter). This module makes such an esti
     q_est        = q (x) exp(-latency * rates / 2) (x) exp(e_att / 2)      (body-frame error, FRD)
 
 e_p, e_v and e_att are independent first-order Gauss-Markov processes per axis (std, correlation time), stepped
-exactly on a fixed grid of `step_s` (x_k+1 = a x_k + std sqrt(1 - a^2) n_k, a = exp(-step/tau)). The white noise
+exactly on a fixed grid of `step_s` (x_k+1 = a x_k + std sqrt(1 - a^2) n_k, a = exp(-step/tau)), then through a
+first-order smoothing stage (`error_smoothing_s`: EKF2's errors are smooth over a fraction of a second, a
+Gauss-Markov process alone is rough at all scales and moves a step response's 5 % point by tens of ms). The white noise
 comes in blocks from a seeded numpy Generator (the same stream for any call pattern: the grid, not the calls,
 decides what is drawn), so the estimate is deterministic for a seed in lockstep. The autopilot's own loops fly on
 the estimated attitude (Plant.set_attitude_error), the streams report the estimate (streams.py).
@@ -38,7 +40,8 @@ EST_P_ATT_A = 15
 EST_P_ATT_B = 18
 EST_P_LATENCY_S = 21    # 1
 EST_P_STEP_S = 22       # 1
-EST_NP = 23
+EST_P_SMOOTH_A = 23     # 1: factor of the 2nd stage (exp(-step / error_smoothing_s); 0: none)
+EST_NP = 24
 # state slots
 EST_X_POS_ERR = 0       # 3: m, NED
 EST_X_VEL_ERR = 3       # 3: m/s, NED (Gauss-Markov part)
@@ -46,7 +49,8 @@ EST_X_VEL_WHITE = 6     # 3: m/s, this step's white noise
 EST_X_ATT_ERR = 9       # 3: rad, body roll/pitch/yaw axes
 EST_X_T_NEXT = 12       # the next grid time to step at, s
 EST_X_ROW = 13          # next unread row of the noise block
-EST_NX = 14
+EST_X_SMOOTH = 14       # 9: the position, velocity and attitude errors through the smoothing stage
+EST_NX = 23
 EST_NOISE_COLS = 12
 
 
@@ -65,6 +69,9 @@ def estimator_advance(p: np.ndarray, x: np.ndarray, noise: np.ndarray, t_s: floa
             x[EST_X_VEL_WHITE + i] = p[EST_P_VEL_WHITE + i] * noise[row, 6 + i]
             x[EST_X_ATT_ERR + i] = (p[EST_P_ATT_A + i] * x[EST_X_ATT_ERR + i]
                                     + p[EST_P_ATT_B + i] * noise[row, 9 + i])
+        a = p[EST_P_SMOOTH_A]
+        for i in range(9):
+            x[EST_X_SMOOTH + i] = a * x[EST_X_SMOOTH + i] + (1.0 - a) * x[EST_X_POS_ERR + (i if i < 6 else i + 3)]
         x[EST_X_ROW] = row + 1
         x[EST_X_T_NEXT] += p[EST_P_STEP_S]
     return False
@@ -94,7 +101,8 @@ def _qmul(a: tuple[float, float, float, float], b: tuple[float, float, float, fl
 @njit
 def attitude_error_quat(x: np.ndarray) -> tuple[float, float, float, float]:
     """The attitude error of state x as a unit quaternion (body frame)."""
-    return _rotvec_quat(x[EST_X_ATT_ERR], x[EST_X_ATT_ERR + 1], x[EST_X_ATT_ERR + 2])
+    a = EST_X_SMOOTH + 6
+    return _rotvec_quat(x[a], x[a + 1], x[a + 2])
 
 
 @njit
@@ -106,8 +114,8 @@ def estimate_into(p: np.ndarray, x: np.ndarray, truth: np.ndarray, out: np.ndarr
     lat = p[EST_P_LATENCY_S]
     for i in range(3):
         v = truth[X_VEL_NED_M_S + i]
-        out[X_POS_NED_M + i] = truth[X_POS_NED_M + i] - lat * v + x[EST_X_POS_ERR + i]
-        out[X_VEL_NED_M_S + i] = v + x[EST_X_VEL_ERR + i] + x[EST_X_VEL_WHITE + i]
+        out[X_POS_NED_M + i] = truth[X_POS_NED_M + i] - lat * v + x[EST_X_SMOOTH + i]
+        out[X_VEL_NED_M_S + i] = v + x[EST_X_SMOOTH + 3 + i] + x[EST_X_VEL_WHITE + i]
     q = (truth[X_QUAT], truth[X_QUAT + 1], truth[X_QUAT + 2], truth[X_QUAT + 3])
     if lat > 0.0:
         w = X_RATES_FRD_RAD_S
@@ -151,6 +159,8 @@ class Estimator:
             [math.radians(float(v)) for v in settings.attitude_error_std_deg], settings.attitude_error_tau_s)
         p[EST_P_LATENCY_S] = float(settings.latency_s)
         p[EST_P_STEP_S] = step
+        smooth = float(settings.error_smoothing_s)
+        p[EST_P_SMOOTH_A] = math.exp(-step / smooth) if smooth > 0.0 else 0.0
         self.params = p
         self._rng = np.random.default_rng([int(seed), 0xE5717])
         self.noise = np.empty((self._BLOCK, EST_NOISE_COLS))
@@ -161,6 +171,8 @@ class Estimator:
             self.x[EST_X_POS_ERR + i] = float(settings.position_error_std_m[i]) * first[i]
             self.x[EST_X_VEL_ERR + i] = float(settings.velocity_error_std_m_s[i]) * first[3 + i]
             self.x[EST_X_ATT_ERR + i] = math.radians(float(settings.attitude_error_std_deg[i])) * first[9 + i]
+        self.x[EST_X_SMOOTH:EST_X_SMOOTH + 6] = self.x[EST_X_POS_ERR:EST_X_POS_ERR + 6]
+        self.x[EST_X_SMOOTH + 6:EST_X_SMOOTH + 9] = self.x[EST_X_ATT_ERR:EST_X_ATT_ERR + 3]
         self.refill_noise()
         self.reset_counter = int(settings.reset_counter_at_boot)
         self._liftoff_s: float | None = None
@@ -187,7 +199,9 @@ class Estimator:
             self.reset_counter = (self.reset_counter + 1) % 256
             jump = float(self.settings.reset_position_jump_m)
             if jump > 0.0:
-                self.x[EST_X_POS_ERR:EST_X_POS_ERR + 3] += jump * self._rng.standard_normal(3)
+                j = jump * self._rng.standard_normal(3)
+                self.x[EST_X_POS_ERR:EST_X_POS_ERR + 3] += j
+                self.x[EST_X_SMOOTH:EST_X_SMOOTH + 3] += j        # a reset is a jump, not smoothed
 
     @property
     def attitude_error_quat(self) -> tuple[float, float, float, float]:

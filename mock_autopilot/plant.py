@@ -55,7 +55,9 @@ X_HAS_ATT_ERR = 45          # 1.0: the loops fly on the estimated attitude q (x)
 X_ATT_ERR = 46              # 4: attitude estimate error, body frame quaternion
 X_OUTPUT_DELAY = 50         # 1.0: the motors get each inner-loop run's commands one run later (PX4 SIH's step)
 X_CMD_PENDING = 51          # 4: the motor commands of the last run, for the next one
-N_X = 55
+X_RATE_SP_DELAY = 55        # 1.0: the rate loop gets the attitude loop's rate setpoint one run later (PX4)
+X_RATES_SP_PENDING = 56     # 3: the attitude loop's rate setpoint of the last run, rad/s
+N_X = 59
 
 _MODE_CODES = {"off": MODE_OFF, "attitude": MODE_ATTITUDE, "rates": MODE_RATES, "torque": MODE_TORQUE,
                "position": MODE_POSITION}
@@ -83,6 +85,7 @@ def plant_step(mode: int, dt_s: float, thrust_full_n: float, x: np.ndarray, dyn_
         x[X_CTRL_LEFT] = 0.0
         for i in range(4):
             x[X_CMD_PENDING + i] = 0.0
+        _put3(x, X_RATES_SP_PENDING, (0.0, 0.0, 0.0))
     elif x[X_CTRL_LEFT] > 0.0:
         # between two inner-loop runs: the motor commands of the last run are held
         x[X_CTRL_LEFT] -= 1.0
@@ -113,6 +116,10 @@ def plant_step(mode: int, dt_s: float, thrust_full_n: float, x: np.ndarray, dyn_
                                             _get3(x, X_RATES_FF_FRD))
             else:
                 rates_sp = _get3(x, X_RATES_SP_FRD)
+            if x[X_RATE_SP_DELAY] != 0.0 and mode != MODE_RATES:
+                fresh = rates_sp
+                rates_sp = _get3(x, X_RATES_SP_PENDING)
+                _put3(x, X_RATES_SP_PENDING, fresh)
             landed = dyn_x[X_ON_GROUND] != 0.0
             if landed:
                 rate_reset(rate_x)   # PX4 keeps the integrators at zero while landed
@@ -245,6 +252,7 @@ class Plant:
         self.x[X_CTRL_EVERY] = max(1.0, float(round(1.0 / (rate_hz * self._dt_s)))) if rate_hz > 0.0 else 1.0
         self.x[X_ATT_ERR] = 1.0
         self.x[X_OUTPUT_DELAY] = 1.0 if vehicle.inner_loop.output_delay else 0.0
+        self.x[X_RATE_SP_DELAY] = 1.0 if vehicle.inner_loop.rate_setpoint_delay else 0.0
         inputs = self.disturbances if self.disturbances is not None else Disturbances()
         self._refill_noise = inputs.refill_noise
         self._kernel_args = (self.x, self.dynamics.params, self.dynamics.x, self.attitude_controller.params,

@@ -45,6 +45,9 @@ class InnerLoopSettings:
                                   "step); 0: every physics step", 0.0, min=0.0, max=10000.0)
     output_delay: bool = spec("", "the motors get the loops' commands one control period later (PX4 SIH: its "
                               "simulator reads the actuator outputs of the previous step)", False)
+    rate_setpoint_delay: bool = spec("", "the rate loop gets the attitude loop's rate setpoint one control period "
+                                     "later (PX4: mc_rate_control runs on the gyro sample, before mc_att_control "
+                                     "has the attitude of that step)", False)
     gyro_cutoff_hz: float = spec("Hz", "low-pass on the body rates the rate loop uses (IMU_GYRO_CUTOFF, 2nd order); "
                                  "0: none", 0.0, min=0.0, max=1000.0)
     yaw_torque_cutoff_hz: float = spec("Hz", "1st-order low-pass on the yaw torque (MC_YAW_TQ_CUTOFF); px4 units "
@@ -96,6 +99,8 @@ class EstimatorSettings:
                                         [0.0, 0.0, 0.0], min=0.0, max=90.0, shape=3)
     attitude_error_tau_s: Vec3 = spec("s", "correlation time of the attitude error", [5.0, 5.0, 20.0], min=0.01,
                                       max=10000.0, shape=3)
+    error_smoothing_s: float = spec("s", "time constant of a first-order smoothing of the three errors (EKF2's "
+                                    "are smooth below a second); 0: none", 0.0, min=0.0, max=100.0)
     latency_s: float = spec("s", "age of the estimate (the truth that long ago, extrapolated back linearly)", 0.0,
                             min=0.0, max=0.5)
     step_s: float = spec("s", "estimator output step (PX4 SIH: 0.004)", 0.004, min=0.0005, max=0.1)

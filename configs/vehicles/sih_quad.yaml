@@ -30,6 +30,7 @@ inner_loop:
   d_term_cutoff_hz: 30.0          # IMU_DGYRO_CUTOFF
   control_rate_hz: 250.0          # SIH's step (IMU_INTEG_RATE 250)
   output_delay: true              # SIH reads the actuator outputs of the previous 4 ms step
+  rate_setpoint_delay: true       # mc_rate_control runs before mc_att_control within a step
 estimator:                        # EKF2 against SIH's truth, ../shared/px4-sih-data (hover_steps, air, and the others)
   position_error_std_m: [0.10, 0.16, 0.25]    # measured 0.08-0.16, 0.12-0.22, 0.10-0.31
   position_error_tau_s: [3.2, 3.5, 5.0]       # 1/e of the autocorrelation: 3.1-4.2, 2.8-3.9, 2.9-6.8 s
@@ -37,7 +38,8 @@ estimator:                        # EKF2 against SIH's truth, ../shared/px4-sih-
   velocity_error_tau_s: [3.3, 2.9, 3.5]       # 3.0-4.3, 2.6-3.0, 1.5-5.5 s
   velocity_noise_m_s: [0.010, 0.021, 0.017]   # LOCAL_POSITION_NED high-passed velocity noise
   attitude_error_std_deg: [1.1, 0.7, 4.0]     # roll/pitch axes 1.0-2.2 / 0.4-0.8 deg; heading offset 1-8 deg
-  attitude_error_tau_s: [7.0, 2.0, 15.0]
+  attitude_error_tau_s: [7.0, 2.0, 60.0]
+  error_smoothing_s: 0.5                       # EKF2 errors are smooth below a second
   latency_s: 0.0                              # EKF2's output predictor: no measurable delay against the truth
   step_s: 0.004                               # SIH / EKF2 output at 250 Hz
   reset_after_liftoff_s: 2.0                  # one reset 1.1-3.2 s after lift-off in every recording
