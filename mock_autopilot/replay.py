@@ -190,3 +190,90 @@ def chirp_response(t_s: np.ndarray, u: np.ndarray, y: np.ndarray, t0_s: float, f
     while phase <= -360.0:
         phase += 360.0
     return abs(ratio), phase
+
+
+# --- the mock against PX4's recordings -------------------------------------------------------------------------------
+
+_AXIS = {"step_roll": 0, "step_pitch": 1, "step_yaw": 2}
+_EULER_COLUMNS = ("sp_roll_deg", "sp_pitch_deg", "sp_yaw_deg")
+
+
+def compare_steps(vehicle: VehicleSettings, sp: dict[str, np.ndarray], px4: dict[str, np.ndarray],
+                  seeds: tuple[int, ...] = (1, 2, 3, 4, 5)) -> list[tuple[str, StepMetrics, StepMetrics]]:
+    """Per attitude step of the setpoint table (sp_type step_roll / step_pitch / step_yaw): (kind, PX4's metrics
+    from its EKF attitude `px4` (t_boot_s, roll_deg, pitch_deg, yaw_deg), the mock's (its estimate, mean over
+    the estimator seeds: the estimate's own wander moves a single step's figures by a few ms / points))."""
+    px4_euler = np.radians(np.stack([px4[k] for k in ("roll_deg", "pitch_deg", "yaw_deg")], axis=1))
+    typ, ts = sp["sp_type"], sp["sp_t_sync_s"]
+    out = []
+    for i in range(1, ts.size):
+        if not (str(typ[i]) in _AXIS and typ[i] != typ[i - 1]):
+            continue
+        ax = _AXIS[str(typ[i])]
+        end = i
+        while end < ts.size and typ[end] == typ[i]:
+            end += 1
+        t0, hold = ts[i], ts[end] - ts[i]
+        command = math.radians(sp[_EULER_COLUMNS[ax]][i])
+        runs = []
+        for seed in seeds:
+            run = replay(vehicle, sp, t0 - 1.0, t0 + hold + 0.2, seed=seed)
+            runs.append(step_metrics(run.t_s, np.unwrap(run.euler_est_rad[:, ax]), t0, command, hold))
+        mock = StepMetrics(*(float(np.mean([getattr(m, f) for m in runs]))
+                             for f in ("step", "delay_s", "rise_s", "overshoot_pct")))
+        near = (px4["t_boot_s"] > t0 - 0.2) & (px4["t_boot_s"] < t0 + hold)
+        real = step_metrics(px4["t_boot_s"][near], np.unwrap(px4_euler[near, ax]), t0, command, hold)
+        out.append((str(typ[i]), real, mock))
+    return out
+
+
+def compare_chirp(vehicle: VehicleSettings, sp: dict[str, np.ndarray], px4: dict[str, np.ndarray],
+                  freqs_hz: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0), f0_hz: float = 0.2,
+                  rate_hz_s: float = 0.19) -> list[tuple[float, float, float, float, float]]:
+    """The roll chirp (sp_type chirp_roll) replayed: per frequency (f, mock gain, mock phase deg, PX4 gain, PX4
+    phase deg), PX4's from its EKF roll `px4` (t_boot_s, roll_deg)."""
+    ts = sp["sp_t_sync_s"]
+    chirp = np.nonzero(sp["sp_type"] == "chirp_roll")[0]
+    t0, t1 = ts[chirp[0]], ts[chirp[-1]]
+    run = replay(vehicle, sp, t0 - 1.0, t1 + 0.1)
+    cmd = np.radians(sp["sp_roll_deg"])
+    tp = px4["t_boot_s"]
+    out = []
+    for f in freqs_hz:
+        gm, pm = chirp_response(run.t_s, np.interp(run.t_s, ts, cmd), run.euler_est_rad[:, 0], t0, f0_hz,
+                                rate_hz_s, f, t1)
+        gp, pp = chirp_response(tp, np.interp(tp, ts, cmd), np.radians(px4["roll_deg"]), t0, f0_hz, rate_hz_s,
+                                f, t1)
+        out.append((f, gm, pm, gp, pp))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the mock-vs-PX4 tables (docs/mock.md) from tests/data/px4_sih for a vehicle file."""
+    import argparse
+
+    from offboard.settings import load_vehicle
+    root = Path(__file__).resolve().parents[1]
+    ap = argparse.ArgumentParser(prog="python -m mock_autopilot.replay", description=main.__doc__)
+    ap.add_argument("--vehicle", default=str(root / "configs" / "vehicles" / "sih_quad.yaml"))
+    ap.add_argument("--data", default=str(root / "tests" / "data" / "px4_sih"))
+    a = ap.parse_args(argv)
+    vehicle = load_vehicle(a.vehicle)
+    data = Path(a.data)
+    print("| step | delay mock / PX4 (s) | rise 10-90 mock / PX4 (s) | overshoot mock / PX4 (%) |")
+    print("|---|---|---|---|")
+    for kind, real, mock in compare_steps(vehicle, load_table(data / "steps_setpoints.csv.gz"),
+                                          load_table(data / "steps_px4.csv.gz")):
+        print(f"| {kind[5:]} {math.degrees(real.step):+.0f} deg | {mock.delay_s:.3f} / {real.delay_s:.3f} | "
+              f"{mock.rise_s:.3f} / {real.rise_s:.3f} | {mock.overshoot_pct:.1f} / {real.overshoot_pct:.1f} |")
+    print()
+    print("| f (Hz) | gain mock / PX4 (dB) | phase mock / PX4 (deg) |")
+    print("|---|---|---|")
+    for f, gm, pm, gp, pp in compare_chirp(vehicle, load_table(data / "chirp_setpoints.csv.gz"),
+                                           load_table(data / "chirp_px4.csv.gz")):
+        print(f"| {f:.1f} | {20 * math.log10(gm):.2f} / {20 * math.log10(gp):.2f} | {pm:.1f} / {pp:.1f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

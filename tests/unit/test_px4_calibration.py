@@ -16,45 +16,21 @@ import pytest
 
 from mock_autopilot.dynamics import X_ON_GROUND, X_POS_NED_M, X_QUAT
 from mock_autopilot.estimator import Estimator, is_modelled
-from mock_autopilot.replay import StepMetrics, chirp_response, euler_zyx, load_table, replay, step_metrics
+from mock_autopilot.replay import compare_chirp, compare_steps, euler_zyx, load_table
 from offboard.settings import load_vehicle
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "tests" / "data" / "px4_sih"
 SIH = load_vehicle(ROOT / "configs" / "vehicles" / "sih_quad.yaml")
-AXIS = {"step_roll": 0, "step_pitch": 1, "step_yaw": 2}
-EULER_COLUMNS = ("sp_roll_deg", "sp_pitch_deg", "sp_yaw_deg")
+AXIS = ("step_roll", "step_pitch", "step_yaw")
 SEEDS = (1, 2, 3, 4, 5)
 
 
 @pytest.fixture(scope="module")
 def steps():
     """Per recorded attitude step: (kind, PX4 metrics, mock metrics (mean over SEEDS))."""
-    sp = load_table(DATA / "steps_setpoints.csv.gz")
-    px4 = load_table(DATA / "steps_px4.csv.gz")
-    px4_euler = np.radians(np.stack([px4[k] for k in ("roll_deg", "pitch_deg", "yaw_deg")], axis=1))
-    typ, ts = sp["sp_type"], sp["sp_t_sync_s"]
-    out = []
-    for i in range(1, ts.size):
-        if not (typ[i].startswith("step_") and typ[i] != typ[i - 1]):
-            continue
-        ax = AXIS[str(typ[i])]
-        end = i
-        while end < ts.size and typ[end] == typ[i]:
-            end += 1
-        t0, hold = ts[i], ts[end] - ts[i]
-        command = math.radians(sp[EULER_COLUMNS[ax]][i])
-        runs = []
-        for seed in SEEDS:      # the estimate's own wander moves a single step's figures by a few ms / points
-            run = replay(SIH, sp, t0 - 1.0, t0 + hold + 0.2, seed=seed)
-            runs.append(step_metrics(run.t_s, np.unwrap(run.euler_est_rad[:, ax]), t0, command, hold))
-        mock = StepMetrics(*(float(np.mean([getattr(m, f) for m in runs]))
-                             for f in ("step", "delay_s", "rise_s", "overshoot_pct")))
-        y_px4 = px4_euler[:, ax]
-        near = (px4["t_boot_s"] > t0 - 0.2) & (px4["t_boot_s"] < t0 + hold)
-        real = step_metrics(px4["t_boot_s"][near], np.unwrap(y_px4[near]), t0, command, hold)
-        out.append((str(typ[i]), real, mock))
-    return out
+    return compare_steps(SIH, load_table(DATA / "steps_setpoints.csv.gz"), load_table(DATA / "steps_px4.csv.gz"),
+                         SEEDS)
 
 
 def test_the_subset_has_the_six_steps(steps):
@@ -83,23 +59,13 @@ def test_attitude_step_overshoot_within_20_percent_per_axis(steps):
 
 
 def test_roll_chirp_gain_and_phase_up_to_3_hz():
-    sp = load_table(DATA / "chirp_setpoints.csv.gz")
-    px4 = load_table(DATA / "chirp_px4.csv.gz")
-    ts = sp["sp_t_sync_s"]
-    chirp = np.nonzero(sp["sp_type"] == "chirp_roll")[0]
-    t0, t1 = ts[chirp[0]], ts[chirp[-1]]
-    run = replay(SIH, sp, t0 - 1.0, t1 + 0.1)
-    cmd = np.radians(sp["sp_roll_deg"])
-    for f_hz in (0.5, 1.0, 1.5, 2.0, 2.5, 3.0):
-        g_mock, ph_mock = chirp_response(run.t_s, np.interp(run.t_s, ts, cmd), run.euler_est_rad[:, 0], t0, 0.2,
-                                         0.19, f_hz, t1)
-        tp = px4["t_boot_s"]
-        g_px4, ph_px4 = chirp_response(tp, np.interp(tp, ts, cmd), np.radians(px4["roll_deg"]), t0, 0.2, 0.19,
-                                       f_hz, t1)
+    sp, px4 = load_table(DATA / "chirp_setpoints.csv.gz"), load_table(DATA / "chirp_px4.csv.gz")
+    rows = compare_chirp(SIH, sp, px4, (0.5, 1.0, 1.5, 2.0, 2.5, 3.0))
+    for f_hz, g_mock, ph_mock, g_px4, ph_px4 in rows:
         assert abs(20.0 * math.log10(g_mock / g_px4)) <= 2.0, (f_hz, g_mock, g_px4)
         assert abs(ph_mock - ph_px4) <= 20.0, (f_hz, ph_mock, ph_px4)
-    # and it is the PX4 of the dataset's README: -1.51 dB, -129.5 deg at 2 Hz
-    g, ph = chirp_response(tp, np.interp(tp, ts, cmd), np.radians(px4["roll_deg"]), t0, 0.2, 0.19, 2.0, t1)
+    # and PX4's side is the dataset README's: -1.51 dB, -129.5 deg at 2 Hz
+    _, _, _, g, ph = rows[3]
     assert 20.0 * math.log10(g) == pytest.approx(-1.51, abs=0.5) and ph == pytest.approx(-129.5, abs=5.0)
 
 
