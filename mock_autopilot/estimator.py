@@ -6,13 +6,16 @@ attitude error about 1 deg on roll/pitch and a slowly varying heading offset; on
 lift-off, announced by ODOMETRY's reset_counter). This module makes such an estimate from the truth:
 
     position_est = position + e_p - latency * velocity
-    velocity_est = velocity + e_v + white noise
+    velocity_est = velocity + e_v + white noise (+ d e_p / dt: velocity_error_follows_position)
     q_est        = q (x) exp(-latency * rates / 2) (x) exp(e_att / 2)      (body-frame error, FRD)
 
-e_p, e_v and e_att are independent first-order Gauss-Markov processes per axis (std, correlation time), stepped
+e_p, e_v and e_att are first-order Gauss-Markov processes per axis (std, correlation time), stepped
 exactly on a fixed grid of `step_s` (x_k+1 = a x_k + std sqrt(1 - a^2) n_k, a = exp(-step/tau)), then through a
 first-order smoothing stage (`error_smoothing_s`: EKF2's errors are smooth over a fraction of a second, a
-Gauss-Markov process alone is rough at all scales and moves a step response's 5 % point by tens of ms). The white noise
+Gauss-Markov process alone is rough at all scales and moves a step response's 5 % point by tens of ms). EKF2's
+velocity error is partly the rate of change of its position error (what a controller on the estimate sees as a
+velocity it has to correct is only the rest: d(position_est)/dt - velocity_est, 0.13-0.21 m/s std in the dataset);
+`velocity_error_follows_position` adds that rate, e_v is then the independent rest. The white noise
 comes in blocks from a seeded numpy Generator (the same stream for any call pattern: the grid, not the calls,
 decides what is drawn), so the estimate is deterministic for a seed in lockstep. The autopilot's own loops fly on
 the estimated attitude (Plant.set_attitude_error), the streams report the estimate (streams.py).
@@ -41,7 +44,8 @@ EST_P_ATT_B = 18
 EST_P_LATENCY_S = 21    # 1
 EST_P_STEP_S = 22       # 1
 EST_P_SMOOTH_A = 23     # 1: factor of the 2nd stage (exp(-step / error_smoothing_s); 0: none)
-EST_NP = 24
+EST_P_VEL_FOLLOWS = 24  # 1: 1.0 = the velocity error includes the (smoothed) position error's rate of change
+EST_NP = 25
 # state slots
 EST_X_POS_ERR = 0       # 3: m, NED
 EST_X_VEL_ERR = 3       # 3: m/s, NED (Gauss-Markov part)
@@ -50,7 +54,8 @@ EST_X_ATT_ERR = 9       # 3: rad, body roll/pitch/yaw axes
 EST_X_T_NEXT = 12       # the next grid time to step at, s
 EST_X_ROW = 13          # next unread row of the noise block
 EST_X_SMOOTH = 14       # 9: the position, velocity and attitude errors through the smoothing stage
-EST_NX = 23
+EST_X_POS_RATE = 23     # 3: rate of change of the smoothed position error over the last step, m/s
+EST_NX = 26
 EST_NOISE_COLS = 12
 
 
@@ -71,7 +76,10 @@ def estimator_advance(p: np.ndarray, x: np.ndarray, noise: np.ndarray, t_s: floa
                                     + p[EST_P_ATT_B + i] * noise[row, 9 + i])
         a = p[EST_P_SMOOTH_A]
         for i in range(9):
-            x[EST_X_SMOOTH + i] = a * x[EST_X_SMOOTH + i] + (1.0 - a) * x[EST_X_POS_ERR + (i if i < 6 else i + 3)]
+            before = x[EST_X_SMOOTH + i]
+            x[EST_X_SMOOTH + i] = a * before + (1.0 - a) * x[EST_X_POS_ERR + (i if i < 6 else i + 3)]
+            if i < 3:
+                x[EST_X_POS_RATE + i] = (x[EST_X_SMOOTH + i] - before) / p[EST_P_STEP_S]
         x[EST_X_ROW] = row + 1
         x[EST_X_T_NEXT] += p[EST_P_STEP_S]
     return False
@@ -115,7 +123,8 @@ def estimate_into(p: np.ndarray, x: np.ndarray, truth: np.ndarray, out: np.ndarr
     for i in range(3):
         v = truth[X_VEL_NED_M_S + i]
         out[X_POS_NED_M + i] = truth[X_POS_NED_M + i] - lat * v + x[EST_X_SMOOTH + i]
-        out[X_VEL_NED_M_S + i] = v + x[EST_X_SMOOTH + 3 + i] + x[EST_X_VEL_WHITE + i]
+        out[X_VEL_NED_M_S + i] = (v + x[EST_X_SMOOTH + 3 + i] + x[EST_X_VEL_WHITE + i]
+                                  + p[EST_P_VEL_FOLLOWS] * x[EST_X_POS_RATE + i])
     q = (truth[X_QUAT], truth[X_QUAT + 1], truth[X_QUAT + 2], truth[X_QUAT + 3])
     if lat > 0.0:
         w = X_RATES_FRD_RAD_S
@@ -161,6 +170,10 @@ class Estimator:
         p[EST_P_STEP_S] = step
         smooth = float(settings.error_smoothing_s)
         p[EST_P_SMOOTH_A] = math.exp(-step / smooth) if smooth > 0.0 else 0.0
+        if settings.velocity_error_follows_position and not smooth > 0.0:
+            raise ValueError("estimator.velocity_error_follows_position needs error_smoothing_s > 0 (the rate of "
+                             "change of an unsmoothed Gauss-Markov process is white noise)")
+        p[EST_P_VEL_FOLLOWS] = 1.0 if settings.velocity_error_follows_position else 0.0
         self.params = p
         self._rng = np.random.default_rng([int(seed), 0xE5717])
         self.noise = np.empty((self._BLOCK, EST_NOISE_COLS))

@@ -101,6 +101,10 @@ class EstimatorSettings:
                                       max=10000.0, shape=3)
     error_smoothing_s: float = spec("s", "time constant of a first-order smoothing of the three errors (EKF2's "
                                     "are smooth below a second); 0: none", 0.0, min=0.0, max=100.0)
+    velocity_error_follows_position: bool = spec(
+        "", "the velocity error includes the smoothed position error's rate of change (EKF2: the estimated velocity "
+        "is partly consistent with the estimated position; velocity_error_std_m_s is then the independent rest)",
+        False)
     latency_s: float = spec("s", "age of the estimate (the truth that long ago, extrapolated back linearly)", 0.0,
                             min=0.0, max=0.5)
     step_s: float = spec("s", "estimator output step (PX4 SIH: 0.004)", 0.004, min=0.0005, max=0.1)

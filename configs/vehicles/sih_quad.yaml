@@ -34,8 +34,9 @@ inner_loop:
 estimator:                        # EKF2 against SIH's truth, ../shared/px4-sih-data (hover_steps, air, and the others)
   position_error_std_m: [0.10, 0.16, 0.25]    # measured 0.08-0.16, 0.12-0.22, 0.10-0.31
   position_error_tau_s: [3.2, 3.5, 5.0]       # 1/e of the autocorrelation: 3.1-4.2, 2.8-3.9, 2.9-6.8 s
-  velocity_error_std_m_s: [0.15, 0.25, 0.15]  # measured 0.12-0.18, 0.18-0.31, 0.09-0.17
-  velocity_error_tau_s: [3.3, 2.9, 3.5]       # 3.0-4.3, 2.6-3.0, 1.5-5.5 s
+  velocity_error_std_m_s: [0.12, 0.19, 0.07]  # the part independent of the position error: with its rate of
+  velocity_error_tau_s: [3.3, 2.9, 3.5]       # change (0.07, 0.11, 0.15 m/s) the totals are PX4's 0.14, 0.22, 0.17
+  velocity_error_follows_position: true       # d(x_est)/dt - v_est: measured 0.14, 0.21, 0.13 m/s std
   velocity_noise_m_s: [0.010, 0.021, 0.017]   # LOCAL_POSITION_NED high-passed velocity noise
   attitude_error_std_deg: [1.1, 0.7, 4.0]     # roll/pitch axes 1.0-2.2 / 0.4-0.8 deg; heading offset 1-8 deg
   attitude_error_tau_s: [7.0, 2.0, 60.0]
