@@ -101,7 +101,7 @@ class Streams:
         self._snap: list | None = None               # plant state read once per run (see _state)
         self._in_run = False
         self._cos_lat = math.cos(math.radians(server.options.home_lat_deg))
-        est = server.vehicle.estimator
+        est = self.plant.vehicle.estimator
         self.estimator = Estimator(est, server.seed) if is_modelled(est) else None
         self._active: list = []
         self._activate()
