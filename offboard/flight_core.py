@@ -493,21 +493,25 @@ class FlightCore:
             sp = q + (0.0,) + _NAN6
         return TickResult(message=msg, setpoint=sp)
 
-    GROUND_LEAD_M = 0.15           # reference this far below the vehicle ...
+    GROUND_LEAD_M = 0.15           # reference this far below the vehicle, or ...
+    GROUND_THRUST_HOVER = 0.6      # ... thrust below this fraction of hover (in the air it would fall), ...
     GROUND_VZ_M_S = 0.1            # ... while it descends slower than this ...
     GROUND_CONTACT_S = 0.2         # ... for this long: ground contact
     GROUND_RELEASE_VZ_M_S = 0.3    # descending faster than this again: no contact (it was not the ground)
 
     def _update_ground_contact(self, t_s: float, state: VehicleState, ref: Reference) -> None:
         """Ground contact during the landing (our cue for a level attitude; touchdown itself is the autopilot's
-        landed state): the reference runs below the vehicle and the vehicle does not follow it down."""
+        landed state): the vehicle does not descend although its reference runs below it or the thrust (the last
+        one sent) is well below hover. Neither needs our height estimate to be right (EKF2's z drifts 0.3-0.9 m)."""
         vz = state.velocity_ned_m_s.item(2)
         lead = ref.position_ned_m.item(2) - state.position_ned_m.item(2)
         if self.ground_contact:
             if vz > self.GROUND_RELEASE_VZ_M_S:
                 self.ground_contact, self._contact_since = False, None
             return
-        if lead > self.GROUND_LEAD_M and vz < self.GROUND_VZ_M_S:
+        sp = self.last_setpoint
+        low_thrust = len(sp) > 4 and sp[4] < self.GROUND_THRUST_HOVER * self.hover_thrust
+        if (lead > self.GROUND_LEAD_M or low_thrust) and vz < self.GROUND_VZ_M_S:
             if self._contact_since is None:
                 self._contact_since = t_s
             elif t_s - self._contact_since >= self.GROUND_CONTACT_S:

@@ -12,7 +12,7 @@ from sitl_harness import ROOT, Px4Sitl, fly, mission_variant, observe, px4_build
 pytestmark = pytest.mark.px4_sitl
 
 UPRIGHT_DEG = 10.0
-RMSE_BOUND_M = 0.6          # PX4 SIH measured 0.2-0.35 m; a bound that catches a broken loop
+RMSE_BOUND_M = 1.0          # PX4 SIH: 0.05-0.4 m calm, SMC in a 3 m/s wind up to 0.85 m; catches a broken loop
 
 
 CASES = [("spiral", law, wind) for law in ("smc", "smc_do") for wind in (0.0, 3.0)] + \

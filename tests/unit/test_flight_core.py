@@ -201,6 +201,20 @@ def test_ground_contact_levels_the_attitude(core):
     assert not core.ground_contact
 
 
+def test_ground_contact_from_low_thrust_with_a_wrong_height_estimate(core):
+    """The estimate says 0.9 m up but the vehicle sits on the ground (EKF2 drift): the reference is barely below
+    it, yet the thrust sent is far below hover and the vehicle does not descend: ground contact, level attitude."""
+    t0 = _to_landing(core, z_end=-0.9)
+    core.landed_state = mav.MAV_LANDED_STATE_IN_AIR
+    core.tick(_state([2.5, 0.0, -0.9], t=t0 + 0.01))
+    core.last_setpoint = core.last_setpoint[:4] + (0.3 * core.hover_thrust,) + core.last_setpoint[5:]
+    core.last_message = None
+    for k in range(2, 30):
+        core._update_ground_contact(t0 + 0.01 * k, _state([2.5, 0.0, -0.9], t=t0 + 0.01 * k),
+                                    core.plan.landing_reference(0.01 * k))
+    assert core.ground_contact
+
+
 def test_prepared_reference_is_the_ticks_own(core, monkeypatch):
     """prepare(t) computes the reference of a sample expected at t: the tick at t uses it (the same values as its
     own), a sample at another time or after a change of plan computes its own; breaches come from limits()."""
