@@ -96,6 +96,26 @@ class SitlError(RuntimeError):
     """The autopilot did not boot; the message carries the end of its log."""
 
 
+class _BootLock:
+    """`SITL_LOCK_FILE` (optional): an flock held from boot to stop, so test runs sharing one machine (and its
+    instance-0 ports) fly one at a time; unset: no lock."""
+
+    def __init__(self) -> None:
+        self._fd: Optional[int] = None
+
+    def acquire(self) -> None:
+        path = os.environ.get("SITL_LOCK_FILE")
+        if path and self._fd is None:
+            import fcntl
+            self._fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+            fcntl.flock(self._fd, fcntl.LOCK_EX)
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)          # closing the descriptor releases the flock
+            self._fd = None
+
+
 def _tail(path: Path, n: int = 15) -> str:
     try:
         return "\n".join(path.read_text(errors="replace").splitlines()[-n:])
@@ -149,6 +169,8 @@ class Px4Sitl:
         return dst
 
     def start(self) -> "Px4Sitl":
+        self._lock = _BootLock()
+        self._lock.acquire()
         if self.workdir.exists():
             shutil.rmtree(self.workdir)
         self.workdir.mkdir(parents=True)
@@ -181,15 +203,20 @@ class Px4Sitl:
                         f"{_tail(self.log_path)}")
 
     def stop(self) -> None:
-        p = self.proc
-        if p is None or p.poll() is not None:
-            return
-        p.send_signal(signal.SIGTERM)
         try:
-            p.wait(10.0)
-        except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait(5.0)
+            p = self.proc
+            if p is None or p.poll() is not None:
+                return
+            p.send_signal(signal.SIGTERM)
+            try:
+                p.wait(10.0)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(5.0)
+        finally:
+            lock = getattr(self, "_lock", None)
+            if lock is not None:
+                lock.release()
 
     def __enter__(self) -> "Px4Sitl":
         return self.start()
@@ -225,6 +252,8 @@ class ArduPilotSitl:
         return self.workdir / "sitl.log"
 
     def start(self) -> "ArduPilotSitl":
+        self._lock = _BootLock()
+        self._lock.acquire()
         if self.workdir.exists():
             shutil.rmtree(self.workdir)
         self.workdir.mkdir(parents=True)
@@ -279,18 +308,23 @@ class ArduPilotSitl:
                         f"{_tail(self.log_path)}")
 
     def stop(self) -> None:
-        p = self.proc
-        if p is None or p.poll() is not None:
-            return
         try:
-            os.killpg(p.pid, signal.SIGTERM)
-        except ProcessLookupError:
-            return
-        try:
-            p.wait(10.0)
-        except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait(5.0)
+            p = self.proc
+            if p is None or p.poll() is not None:
+                return
+            try:
+                os.killpg(p.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                return
+            try:
+                p.wait(10.0)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(5.0)
+        finally:
+            lock = getattr(self, "_lock", None)
+            if lock is not None:
+                lock.release()
 
     def __enter__(self) -> "ArduPilotSitl":
         return self.start()

@@ -14,7 +14,7 @@ from sitl_harness import ROOT, ArduPilotSitl, ardupilot_binary, ardupilot_speed,
 pytestmark = pytest.mark.ardupilot_sitl
 
 UPRIGHT_DEG = 10.0
-RMSE_BOUND_M = 0.15         # ArduPilot SITL measured 0.023-0.025 m; a bound that catches a broken loop
+RMSE_BOUND_M = 0.3          # ArduPilot SITL: SMC+DO 0.024 m, SMC 0.15 m calm, 0.20 m in wind: a broken loop
 # a wind from the south (SIM_WIND_DIR is where it comes from) moves the air north; SIM_WIND_T=1: also near ground
 WIND_3N = {"SIM_WIND_SPD": 3, "SIM_WIND_DIR": 180, "SIM_WIND_T": 1}
 

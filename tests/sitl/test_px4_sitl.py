@@ -16,7 +16,7 @@ RMSE_BOUND_M = 1.0          # PX4 SIH: 0.05-0.4 m calm, SMC in a 3 m/s wind up t
 
 
 CASES = [("spiral", law, wind) for law in ("smc", "smc_do") for wind in (0.0, 3.0)] + \
-        [("px4_sih", "smc_do", 0.0), ("px4_sih", "smc", 3.0)]     # the SIH mission: two of its four, for CI time
+        [("px4_sih", "smc_do", 0.0)]     # the SIH mission once (CI time; tests of its numbers are elsewhere)
 
 
 @pytest.mark.parametrize("mission_name,law,wind_n_m_s", CASES,
