@@ -87,13 +87,15 @@ class Progress:
     def format_json(s: Snapshot, rate_hz: float = math.nan) -> str:
         doc = {"type": "progress", **asdict(s), "sample_rate_hz": rate_hz}
         doc["d_hat_ned_n"] = list(s.d_hat_ned_n)
-        return json.dumps({k: _clean(v) for k, v in doc.items()})
+        return json.dumps(json_safe(doc))
 
 
-def _clean(v):
-    """NaN -> None (JSON has no NaN), inside lists too."""
-    if isinstance(v, float) and math.isnan(v):
+def json_safe(v):
+    """NaN and infinities -> None (strict JSON has neither), inside lists, tuples and dicts too."""
+    if isinstance(v, float) and not math.isfinite(v):
         return None
-    if isinstance(v, list):
-        return [_clean(x) for x in v]
+    if isinstance(v, (list, tuple)):
+        return [json_safe(x) for x in v]
+    if isinstance(v, dict):
+        return {k: json_safe(x) for k, x in v.items()}
     return v

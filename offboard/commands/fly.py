@@ -22,7 +22,7 @@ from ..config import ConfigError, resolve_path
 from ..flight import FlightResult, FlightRunner
 from ..flight_core import FLYING
 from ..link.transport import Endpoint, LinkError, parse_url
-from ..progress import Progress, snapshot
+from ..progress import Progress, json_safe, snapshot
 from ..report import metrics, table
 from ..settings import Mission, load_mission
 from .preflight import output_file
@@ -177,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
     out = sys.stdout
 
     def emit(doc: dict) -> None:
-        print(json.dumps(doc), file=out, flush=True)
+        print(json.dumps(json_safe(doc)), file=out, flush=True)
 
     # human messages: stdout, or (with --json-lines) one event object each
     say = (lambda s: emit({"type": "event", "text": s})) if json_lines else (lambda s: print(s, flush=True))

@@ -39,6 +39,12 @@ def test_progress_json_lines_are_json_without_nan():
     assert doc["sample_rate_hz"] is None and math.isclose(doc["error_m"], 0.1)
 
 
+def test_json_safe_replaces_nan_everywhere():
+    from offboard.progress import json_safe
+    doc = json_safe({"a": math.nan, "b": [1.0, math.inf], "c": {"d": (math.nan, 2)}})
+    assert json.loads(json.dumps(doc, allow_nan=False)) == {"a": None, "b": [1.0, None], "c": {"d": [None, 2]}}
+
+
 def test_statustext_chunks_are_joined():
     j = StatusTextJoiner()
     assert j.feed("Armed") == ["Armed"]
