@@ -9,13 +9,15 @@ each); the bounds of each entry are the settings schema's min/max of that gain (
 0 is 0): give it a small positive value to have it searched.
 
 The objective is the geometric mean over the scenarios of the p95 (over the runs) of the 3-D position RMSE after
-5 s, in metres (for one scenario: that p95 itself), with the constraints as penalties: a run that diverges (not
-finite, or a position error above `divergence_m`) makes the candidate infeasible (objective `INFEASIBLE` + the
-share of such runs), and so does a corner of the --vary box widened by `margin` (1.5: mass +-30 % for +-20 %)
-where the base file holds and the candidate does not (the tuned gains must be no less robust than the base); a
-mean share of ticks in thrust/tilt saturation above `max_saturation_share`, or a median
-command chatter above `max_chatter_ratio` times the base controller's, multiplies the objective by
-1 + `PENALTY_WEIGHT` x the relative excess. No I/O, no clock: the optimizer loop lives in `offboard/commands/tune.py`.
+5 s, in metres (for one scenario: that p95 itself), with the constraints as penalties. Infeasible (objective
+`INFEASIBLE` + the share of such runs): a run that diverges (not finite, or a position error above
+`divergence_m`); a corner of the --vary box widened by `margin` (1.5: mass +-30 % for +-20 %) where the base file
+holds and the candidate does not; a run of the reference flown `speed_margin` times faster that diverges where the
+base holds. Penalized (objective x (1 + `PENALTY_WEIGHT` x the relative excess)): a worst RMSE after 5 s on that
+faster reference above (1 + `speed_tolerance`) x the base file's, a mean share of ticks in thrust/tilt saturation
+above `max_saturation_share`, a median command chatter above `max_chatter_ratio` times the base file's. So the
+tuned gains are no less robust than the base file beyond what they were tuned on. No I/O, no clock: the optimizer
+loop lives in `offboard/commands/tune.py`.
 """
 from __future__ import annotations
 
@@ -29,7 +31,7 @@ from typing import Sequence
 import numpy as np
 import yaml
 
-from .settings import ControllerSettings, ObserverSettings
+from .settings import ControllerSettings, ObserverSettings, TrajectorySettings
 from .sweep import RANGED, Samples, VarySpec
 
 LOG_FLOOR = 1e-3           # lower search bound of a gain whose schema minimum is 0
@@ -168,6 +170,15 @@ class Constraints:
     max_chatter_ratio: float = 2.0
     divergence_m: float = 5.0
     margin: float = 1.5
+    speed_margin: float = 3.0
+    speed_tolerance: float = 0.1
+
+
+def faster(ts: TrajectorySettings, k: float) -> TrajectorySettings:
+    """The same reference flown k times faster (time scaled: p(k t)): every rate times k, every hold over k."""
+    return dataclasses.replace(ts, omega_rad_s=ts.omega_rad_s * k, climb_rate_m_s=ts.climb_rate_m_s * k,
+                               radius_rate_m_s=ts.radius_rate_m_s * k, leg_speed_m_s=ts.leg_speed_m_s * k,
+                               hold_s=ts.hold_s / k, entry_s=ts.entry_s / k)
 
 
 def margin_corners(spec: VarySpec, margin: float, scenario_seed: int) -> Samples:
@@ -228,14 +239,27 @@ def diverged_runs(m: dict[str, np.ndarray], divergence_m: float) -> np.ndarray:
 def evaluate(per_scenario: Sequence[dict[str, np.ndarray]], constraints: Constraints,
              base_chatter: Sequence[float] | None = None,
              corners: Sequence[dict[str, np.ndarray]] | None = None,
-             base_corners_ok: Sequence[np.ndarray] | None = None) -> Evaluation:
+             base_corners_ok: Sequence[np.ndarray] | None = None,
+             fast: Sequence[dict[str, np.ndarray]] | None = None,
+             base_fast: Sequence[dict[str, np.ndarray]] | None = None) -> Evaluation:
     """The penalized objective of one candidate from its per-run metrics in each scenario (`BatchResult.metrics`).
     base_chatter: the base controller's median chatter per scenario (None: the chatter constraint is off, as when
     evaluating the base itself). corners: the candidate's metrics on the margin corners per scenario; a corner
     where the base file stays within divergence_m (base_corners_ok, default all) and the candidate does not counts
-    as a diverged run."""
+    as a diverged run. fast / base_fast: the candidate's and the base file's metrics on the sped-up reference per
+    scenario: a run that diverges where the base holds is a diverged run, and a worst RMSE after 5 s above
+    (1 + speed_tolerance) x the base's adds its relative excess to the penalty."""
     p95, sat, chat = [], [], []
     diverged = runs = 0
+    fast_excess = 0.0
+    for m, b in zip(fast or (), base_fast or ()):
+        bad = diverged_runs(m, constraints.divergence_m) & ~diverged_runs(b, constraints.divergence_m)
+        diverged += int(bad.sum())
+        ok = ~diverged_runs(b, constraints.divergence_m)
+        if ok.any() and not bad.any():
+            worst, limit = float(np.max(_rmse_late(m)[ok])), (1.0 + constraints.speed_tolerance) * float(
+                np.max(_rmse_late(b)[ok]))
+            fast_excess += max(0.0, worst / limit - 1.0) if limit > 0 else 0.0
     for k, m in enumerate(corners or ()):
         bad = diverged_runs(m, constraints.divergence_m)
         if base_corners_ok is not None:
@@ -258,7 +282,7 @@ def evaluate(per_scenario: Sequence[dict[str, np.ndarray]], constraints: Constra
     if base_chatter is not None:
         excess += sum(max(0.0, c / (constraints.max_chatter_ratio * b) - 1.0)
                       for c, b in zip(chat, base_chatter) if b > 0)
-    penalty = 1.0 + PENALTY_WEIGHT * excess
+    penalty = 1.0 + PENALTY_WEIGHT * (excess + fast_excess)
     return Evaluation(_geomean(p95) * penalty, tuple(p95), tuple(sat), tuple(chat), 0, runs, penalty)
 
 

@@ -17,10 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from ..cluster import DEFAULT_CHUNK_RUNS, ClusterError, Job, Runner
+from ..build import build_trajectory, check_feasible
+from ..config import ConfigError
 from ..settings import load_controller, load_scenario
 from ..sweep import DEFAULT_VARY, Samples, parse_vary, sample, truth_and_model
 from ..tune import (Constraints, Evaluation, ParameterSpace, controller_yaml, diverged_runs, evaluate, gains_of,
-                    margin_corners, round_gains)
+                    faster, margin_corners, round_gains)
 from .sweep import _HELP_VARY, _number, _OneLineError, _prepare
 
 BATCH_OUTPUTS = ("torque", "attitude")   # what mock_autopilot.batch.run_batch flies
@@ -55,6 +57,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--margin", default="1.5", help="robustness margin: the corners of the --vary box widened by "
                    "this factor (1.5: mass +-30 %% for +-20 %%) must not diverge where the base file holds (default "
                    "1.5; 0: no corners)")
+    p.add_argument("--speed-margin", default="3.0", help="the reference flown this many times faster (4 runs per "
+                   "candidate) must not diverge where the base file holds, nor have a worst RMSE after 5 s more than "
+                   "10 %% above the base file's (default 3.0; 0 or 1: off)")
     p.add_argument("--check-n", default="100", help="runs per scenario of the held-out check of base vs tuned "
                    "(other seeds than the tuning runs; default 100, 0: none)")
     p.add_argument("--duration-s", default=None, help="override the scenarios' duration (s)")
@@ -95,7 +100,8 @@ def _parse(args: argparse.Namespace) -> dict:
                 max_saturation_share=_number(args.max_saturation, "--max-saturation", float, 0.0, 1.0),
                 max_chatter_ratio=_number(args.max_chatter_ratio, "--max-chatter-ratio", float, 1.0, 1e6),
                 divergence_m=_number(args.divergence_m, "--divergence-m", float, 0.01, 1e6),
-                margin=_number(args.margin, "--margin", float, 0.0, 4.0)),
+                margin=_number(args.margin, "--margin", float, 0.0, 4.0),
+                speed_margin=_number(args.speed_margin, "--speed-margin", float, 0.0, 10.0)),
             "check_n": _number(args.check_n, "--check-n", int, 0, 1_000_000),
             "duration_s": None if args.duration_s is None else _number(args.duration_s, "--duration-s", float,
                                                                        0.01, 3600.0),
@@ -157,6 +163,22 @@ def _concat(a: Samples, b: Samples) -> Samples:
                                                                               "seed")))
 
 
+FAST_RUNS = 4   # runs of the sped-up reference each candidate flies (sampled errors, their own seed)
+
+
+def _faster_scenario(sc, k: float):
+    """The scenario with its reference k times faster, or None if k <= 1 or the vehicle cannot fly that."""
+    if k <= 1.0 or sc.file.trajectory.type == "hover":
+        return None
+    sf = dataclasses.replace(sc.file, trajectory=faster(sc.file.trajectory, k))
+    try:
+        traj = build_trajectory(sf.trajectory, sc.path, sf.duration_s)
+        check_feasible(traj, sf.trajectory, sc.vehicle, sc.controller, sf.duration_s, sc.path)
+    except ConfigError:
+        return None
+    return dataclasses.replace(sc, file=sf)
+
+
 class _Evaluator:
     """Flies candidates on the sampled runs (and the margin corners) of every scenario: all candidates of a
     scenario in one job. The first evaluation must be the base file's: it sets the chatter reference and the
@@ -170,35 +192,46 @@ class _Evaluator:
                         for sc in scenarios]
         self.params = [_params(sc, _concat(sample(spec, n, seed, sc.file.seed), k))
                        for sc, k in zip(scenarios, self.corners)]
+        # the reference flown speed_margin times faster, FAST_RUNS runs (None where the vehicle cannot fly it)
+        self.fast = [_faster_scenario(sc, constraints.speed_margin) if with_corners else None for sc in scenarios]
+        self.fast_params = [None if f is None else _params(f, sample(spec, FAST_RUNS, seed + 2, f.file.seed))
+                            for f in self.fast]
         self.base_chatter: tuple[float, ...] | None = None
         self.base_corners_ok: list[np.ndarray] | None = None
+        self.base_fast: list[dict] | None = None
 
-    def metrics(self, controllers: list, progress=None) -> list[tuple[list[dict], list[dict]]]:
-        """Per candidate: (per-scenario metrics of the sampled runs, per-scenario metrics of the corners)."""
-        jobs = []
-        for sc, p in zip(self.scenarios, self.params):
-            jobs.append(Job(sc, [self.law] * (p.n * len(controllers)), p.tiled(len(controllers)),
-                            [c for c in controllers for _ in range(p.n)]))
-        results = self.runner.run(jobs, progress)
+    def metrics(self, controllers: list, progress=None) -> list[tuple[list[dict], list[dict], list[dict]]]:
+        """Per candidate: per-scenario metrics of (the sampled runs, the corners, the faster reference)."""
+        def job(sc, p):
+            return Job(sc, [self.law] * (p.n * len(controllers)), p.tiled(len(controllers)),
+                       [c for c in controllers for _ in range(p.n)])
+        jobs = [job(sc, p) for sc, p in zip(self.scenarios, self.params)]
+        fast = [(i, job(f, p)) for i, (f, p) in enumerate(zip(self.fast, self.fast_params)) if f is not None]
+        results = self.runner.run(jobs + [j for _, j in fast], progress)
+        nominal, fast_res = results[:len(jobs)], dict(zip([i for i, _ in fast], results[len(jobs):]))
         out = []
         for k in range(len(controllers)):
-            runs, corners = [], []
-            for res, p in zip(results, self.params):
+            runs, corners, faster_runs = [], [], []
+            for res, p in zip(nominal, self.params):
                 part = {key: v[k * p.n:(k + 1) * p.n] for key, v in res.items()}
                 runs.append({key: v[:self.n] for key, v in part.items()})
                 corners.append({key: v[self.n:] for key, v in part.items()})
-            out.append((runs, corners))
+            for res in fast_res.values():
+                m = FAST_RUNS
+                faster_runs.append({key: v[k * m:(k + 1) * m] for key, v in res.items()})
+            out.append((runs, corners, faster_runs))
         return out
 
     def evaluate(self, controllers: list, progress=None) -> list[Evaluation]:
         evs = []
-        for runs, corners in self.metrics(controllers, progress):
+        for runs, corners, fast in self.metrics(controllers, progress):
             if self.base_chatter is None:   # the base file
                 ev = evaluate(runs, self.c)
                 self.base_chatter = ev.chatter
                 self.base_corners_ok = [~diverged_runs(m, self.c.divergence_m) for m in corners]
+                self.base_fast = fast
             else:
-                ev = evaluate(runs, self.c, self.base_chatter, corners, self.base_corners_ok)
+                ev = evaluate(runs, self.c, self.base_chatter, corners, self.base_corners_ok, fast, self.base_fast)
             evs.append(ev)
         return evs
 
@@ -384,19 +417,21 @@ def run(args: argparse.Namespace) -> int:
         bar.close()
         # what the file will hold (gains rounded to 4 digits), flown again on the tuning runs and corners
         tuned = round_gains(space.to_controller(best_x), [p.key for p in space.parameters])
-        (b_runs, b_corners), (t_runs, t_corners) = ev.metrics([base, tuned])
-        tuned_eval = evaluate(t_runs, c, ev.base_chatter, t_corners, ev.base_corners_ok)
+        (b_runs, b_corners, b_fast), (t_runs, t_corners, t_fast) = ev.metrics([base, tuned])
+        tuned_eval = evaluate(t_runs, c, ev.base_chatter, t_corners, ev.base_corners_ok, t_fast, b_fast)
         improved = tuned_eval.objective < base_eval.objective and tuned_eval.diverged == 0
         if not improved:
             tuned, tuned_eval, t_runs, t_corners = base, base_eval, b_runs, b_corners
         on_tuning = [_summary(b_runs, c), _summary(t_runs, c)]
         corner_fail = (ev.corner_failures(b_corners), ev.corner_failures(t_corners),
                        sum(len(k.seed) for k in ev.corners))
+        fast_worst = [(float(np.nanmax(b["rmse_position_after_5s_m"])), float(np.nanmax(t["rmse_position_after_5s_m"])))
+                      for b, t in zip(b_fast, t_fast)]
         # the held-out check: fresh runs (seed + 1), base and tuned side by side
         check = []
         if opts["check_n"]:
             cev = _Evaluator(runner, scenarios, args.law, spec, opts["check_n"], seed + 1, c, with_corners=False)
-            (cb, _), (ct, _) = cev.metrics([base, tuned])
+            (cb, _, _), (ct, _, _) = cev.metrics([base, tuned])
             check = [_summary(cb, c), _summary(ct, c)]
     except (ClusterError, ValueError) as exc:
         bar.close()
@@ -434,6 +469,9 @@ def run(args: argparse.Namespace) -> int:
     if corner_fail[2]:
         print(f"margin corners (--vary ranges x {c.margin:g}, {corner_fail[2]} runs): diverged base "
               f"{corner_fail[0]}, tuned {corner_fail[1]}")
+    for nm, (b, t) in zip([nm for nm, f in zip(names, ev.fast) if f is not None], fast_worst):
+        print(f"{nm} {c.speed_margin:g}x faster ({FAST_RUNS} runs): worst RMSE after 5 s base {_fmt_m(b)} mm, "
+              f"tuned {_fmt_m(t)} mm")
     print("gains (base -> tuned):")
     for key in space.describe(base):
         print(f"  {key:<22} {list(gains_of(base, key))} -> {list(gains_of(tuned, key))}")
@@ -450,6 +488,8 @@ def run(args: argparse.Namespace) -> int:
                "tuning_runs": {"base": on_tuning[0], "tuned": on_tuning[1]},
                "margin_corners": {"runs": corner_fail[2], "diverged_base": corner_fail[0],
                                   "diverged_tuned": corner_fail[1]},
+               "faster_reference": {"speed_margin": c.speed_margin, "runs": FAST_RUNS,
+                                    "worst_rmse_after_5s_m": [{"base": b, "tuned": t} for b, t in fast_worst]},
                "check_runs": {"base": check[0], "tuned": check[1]} if check else None}
         path = Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)
