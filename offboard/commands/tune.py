@@ -337,7 +337,7 @@ def _plot(history: list[dict], names: list[str], before: list[dict], after: list
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.ticker import FormatStrFormatter
+    from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -370,8 +370,9 @@ def _plot(history: list[dict], names: list[str], before: list[dict], after: list
         ax.hist(vb, bins=bins, alpha=0.6, label=f"base (p95 {_fmt_m(b['p95_m'])} mm)")
         ax.hist(va, bins=bins, alpha=0.6, label=f"tuned (p95 {_fmt_m(a['p95_m'])} mm)")
         ax.set_xscale("log")
+        ax.xaxis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
         ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
-        ax.xaxis.set_minor_formatter(FormatStrFormatter("%g"))
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("RMSE after 5 s [mm]")
         ax.set_ylabel("runs")
         ax.set_title(name, fontsize=9)

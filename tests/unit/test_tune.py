@@ -255,3 +255,27 @@ def test_objective_corner_where_the_base_holds_is_infeasible():
     assert bad.diverged == 1 and bad.objective > 1e3
     # a corner where the base file fails too does not count against the candidate
     assert evaluate([_m(runs)], c, [0.01], [broken], [np.array([True, False])]).feasible
+
+
+def test_faster_reference_is_time_scaled():
+    from offboard.build import build_trajectory
+    from offboard.tune import faster
+    ts = load_scenario(SCENARIO).file.trajectory
+    slow, quick = build_trajectory(ts, SCENARIO, 30.0), build_trajectory(faster(ts, 3.0), SCENARIO, 10.0)
+    for t in (0.0, 1.3, 4.0, 9.5):
+        np.testing.assert_allclose(quick.sample(t).position_ned_m, slow.sample(3.0 * t).position_ned_m, atol=1e-9)
+        np.testing.assert_allclose(quick.sample(t).velocity_ned_m_s, 3.0 * slow.sample(3.0 * t).velocity_ned_m_s,
+                                   atol=1e-9)
+
+
+def test_objective_faster_reference_constraint():
+    c = Constraints(speed_tolerance=0.1)
+    runs = np.linspace(0.001, 0.002, 21)
+    one = evaluate([_m(runs)], c)
+    base_fast = [_m(np.array([0.02, 0.03]))]
+    same = evaluate([_m(runs)], c, [0.01], fast=[_m(np.array([0.01, 0.033]))], base_fast=base_fast)
+    assert same.feasible and same.objective == pytest.approx(one.objective)          # within 10 % of the base
+    worse = evaluate([_m(runs)], c, [0.01], fast=[_m(np.array([0.01, 0.066]))], base_fast=base_fast)
+    assert worse.objective == pytest.approx(one.objective * (1 + 10 * 1.0))          # 2x the 10 % limit
+    gone = evaluate([_m(runs)], c, [0.01], fast=[_m(np.array([0.01, 0.02]), mx=[0.2, 9.0])], base_fast=base_fast)
+    assert gone.diverged == 1 and gone.objective > 1e3
