@@ -108,7 +108,8 @@ def table(runs: list[dict]) -> str:
     rows += [(f"RMSE {a} t>=5s [m]", lambda m, a=a: m["rmse_axis_after_5s_m"][a]) for a in AXES]
     rows += [("RMSE yaw [rad]", lambda m: m["rmse_yaw_rad"]),
              ("RMSE yaw t>=5s [rad]", lambda m: m["rmse_yaw_after_5s_rad"]),
-             ("max position error [m]", lambda m: m["max_position_error_m"])]
+             ("max position error [m]", lambda m: m["max_position_error_m"]),
+             ("observer's implied hover thrust", lambda m: m.get("implied_hover_thrust"))]
     rows += [(f"d-estimate RMSE {c} [{'N' if c in AXES else 'N m'}]",
               lambda m, c=c: m["disturbance_estimate_rmse"][c]) for c in CHANNELS]
     rows += [(f"d-estimate error/RMS(d) {c}", lambda m, c=c: m["disturbance_estimate_relative"][c])

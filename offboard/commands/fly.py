@@ -16,6 +16,8 @@ import time
 from pathlib import Path
 from typing import Callable, Optional
 
+import numpy as np
+
 from .. import aio
 from ..build import build_trajectory, check_feasible, check_geofence, mission_controller
 from ..config import ConfigError, resolve_path
@@ -136,15 +138,33 @@ def check_endpoint(ep: Endpoint, option: str = "--connect") -> None:
         raise ConfigError(f"{option}: serial device {ep.device} does not exist (is the cable plugged in?)")
 
 
-def summary(result: FlightResult) -> Optional[dict]:
-    """The metrics of the tracked part (same keys as `offboard sim --json`) plus `link` counters and `landing`
-    (the attitude after disarm)."""
+def summary(result: FlightResult, hover_thrust: Optional[float] = None, weight_n: Optional[float] = None
+            ) -> Optional[dict]:
+    """The metrics of the tracked part (same keys as `offboard sim --json`) plus `link` counters, `landing`
+    (the attitude after disarm) and, for SMC+DO with the hover thrust and nominal weight given,
+    `implied_hover_thrust`."""
     if result.series is None or len(result.series.t_s) < 2:
         return None
     m = metrics(result.series)
+    if hover_thrust is not None and weight_n is not None:
+        m["implied_hover_thrust"] = implied_hover_thrust(result.series, hover_thrust, weight_n)
     m["link"] = dict(result.link)
     m["landing"] = dict(result.landing)      # after disarm: tilt_deg, upright, landed_state (empty if not disarmed)
     return m
+
+
+def implied_hover_thrust(series, hover_thrust: float, weight_n: float, settle_s: float = 5.0) -> Optional[float]:
+    """The hover thrust the observer implies: the setting scaled by the thrust it asks for against its mean
+    vertical estimate after settle_s, hover * (m g + mean d^_z) / (m g) (NED: d^_z > 0 is a force down, more
+    thrust). None without a z estimate (SMC)."""
+    if 2 not in series.estimated_channels or series.d_hat is None:
+        return None
+    late = series.t_s >= settle_s
+    dz = series.d_hat[late, 2] if late.any() else series.d_hat[:, 2]
+    dz = dz[np.isfinite(dz)]
+    if not len(dz):
+        return None
+    return float(hover_thrust * (weight_n + float(dz.mean())) / weight_n)
 
 
 def link_line(link: dict) -> str:
@@ -200,7 +220,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         hook = live_line((lambda line: print(line, file=out, flush=True)), json_lines)
     result = fly(mission, connect, args.log, say=say, signing=signing, on_sample=hook)
-    m = summary(result)
+    m = summary(result, hover, ctrl.model.weight_n)
     if m is not None:
         if json_lines:
             emit({"type": "summary", **m})

@@ -168,3 +168,18 @@ def test_entry_removes_the_start_spike_in_simulation():
         m = metrics(run_scenario(dataclasses.replace(sc, file=sf), "smc_do").series())
         worst[entry_s] = m["max_position_error_m"]
     assert worst[2.0] < 0.25 * worst[0.0]
+
+
+def test_implied_hover_thrust_from_the_vertical_estimate():
+    """The summary's implied hover thrust: the setting scaled by (m g + mean d^_z) / (m g) after 5 s; a vehicle
+    whose rotors are 2 % stronger than the setting says shows up as an upward estimate of 2 % of m g."""
+    from offboard.commands.fly import implied_hover_thrust
+    from offboard.report import Series
+    t = np.arange(0.0, 10.0, 0.01)
+    z = np.zeros((len(t), 3))
+    d_hat = np.zeros((len(t), 6))
+    d_hat[:, 2] = np.where(t >= 5.0, -0.02 * GRAVITY_M_S2, 3.0)          # the first 5 s are not counted
+    do = Series("smc_do", "attitude", t, z, z, t * 0, t * 0, None, d_hat, (0, 1, 2))
+    assert math.isclose(implied_hover_thrust(do, 0.5, GRAVITY_M_S2), 0.49, rel_tol=1e-12)
+    smc = Series("smc", "attitude", t, z, z, t * 0, t * 0, None, d_hat, ())
+    assert implied_hover_thrust(smc, 0.5, GRAVITY_M_S2) is None
