@@ -20,13 +20,17 @@ SIH = "configs/scenarios/sih_spiral.yaml"
 
 
 def sih(prediction_s=None, **loop):
-    """(vehicle, controller settings) of the PX4 SIH scenario, the loop section changed as given."""
+    """(vehicle, controller settings) of the PX4 SIH scenario with fixed translational gains (Lambda 2, K_s 1.5,
+    K 2, kappa 2: these tests are of the law, not of the shipped tuning), the loop section changed as given."""
     sc = load_scenario(SIH)
     lp = sc.controller.loop
     if prediction_s is not None:
         lp = dataclasses.replace(lp, prediction_s=prediction_s)
     lp = dataclasses.replace(lp, **loop)
-    return sc.vehicle, dataclasses.replace(sc.controller, loop=lp)
+    c = sc.controller
+    fixed = dict(lambda_per_s=(2.0, 2.0, 2.0) + c.lambda_per_s[3:], k_linear_per_s=(1.5, 1.5, 1.5) + c.k_linear_per_s[3:],
+                 k_switch=(2.0, 2.0, 2.0) + c.k_switch[3:], kappa=(2.0, 2.0, 2.0) + c.kappa[3:])
+    return sc.vehicle, dataclasses.replace(c, loop=lp, **fixed)
 
 
 def delayed_point_mass(law: str, prediction_s: float, delay_s: float, thrust_tau_s: float = 0.05,
