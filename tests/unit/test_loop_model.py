@@ -28,7 +28,8 @@ def sih(prediction_s=None, **loop):
         lp = dataclasses.replace(lp, prediction_s=prediction_s)
     lp = dataclasses.replace(lp, **loop)
     c = sc.controller
-    fixed = dict(lambda_per_s=(2.0, 2.0, 2.0) + c.lambda_per_s[3:], k_linear_per_s=(1.5, 1.5, 1.5) + c.k_linear_per_s[3:],
+    fixed = dict(lambda_per_s=(2.0, 2.0, 2.0) + c.lambda_per_s[3:],
+                 k_linear_per_s=(1.5, 1.5, 1.5) + c.k_linear_per_s[3:],
                  k_switch=(2.0, 2.0, 2.0) + c.k_switch[3:], kappa=(2.0, 2.0, 2.0) + c.kappa[3:])
     return sc.vehicle, dataclasses.replace(c, loop=lp, **fixed)
 
