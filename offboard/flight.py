@@ -252,12 +252,15 @@ class FlightRunner:
 
     def _on_timesync(self, m) -> None:
         """A TIMESYNC reply to one of our requests: a latency sample; with compensation the observer's input
-        delay follows the estimate."""
+        delay and the law's prediction horizon (loop.prediction_s > 0) follow the estimate."""
         est = self.latency.reply(m.tc1, m.ts1)
         if est is not None and self.ms.latency.observer_compensation:
             obs = getattr(self.controller, "observer", None)
             if obs is not None:
                 obs.input_delay_s = est
+            set_latency = getattr(self.controller, "set_link_latency", None)
+            if set_latency is not None:
+                set_latency(est)                 # the law's prediction covers the link too
 
     def _on_heartbeat(self, m) -> None:
         if self.autopilot is None:

@@ -492,7 +492,8 @@ class LatencySettings:
     with the input that was active at the vehicle then (the answer to the sample one latency earlier), not the
     newest one; without it a latency of a few samples makes the estimate ring. On a lockstep link without faults
     the latency measures 0 and nothing changes."""
-    observer_compensation: bool = spec("", "align the observer's input with the measured latency", True)
+    observer_compensation: bool = spec("", "align the observer's input with the measured latency (and add it to the "
+                                       "law's prediction horizon when loop.prediction_s > 0)", True)
     timesync_rate_hz: float = spec("Hz", "TIMESYNC requests per second of autopilot time (0: no requests, no "
                                    "compensation)", 10.0, min=0.0, max=1000.0)
     window: int = spec("-", "latency estimate = mean of this many latest replies", 32, min=1, max=10000)

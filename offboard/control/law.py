@@ -421,6 +421,12 @@ class SlidingModeController:
         obs = self._observer
         return obs is None or (self._observer_mode == OBSERVER_COMPILED and not obs.input_delay_s > 0.0)
 
+    def set_link_latency(self, latency_s: float) -> None:
+        """The measured link latency (state sample stamp -> setpoint at the autopilot, s) joins the prediction
+        horizon: h = loop.prediction_s + latency (the setpoint acts that much later); no prediction, no change."""
+        if self.loop.prediction_s > 0.0 and math.isfinite(latency_s) and latency_s >= 0.0:
+            self.loop.params[LOOP_PREDICTION_S] = self.loop.prediction_s + latency_s
+
     @property
     def observer(self) -> DisturbanceObserver | None:
         """The disturbance observer (None for SMC); fixed at construction."""

@@ -188,3 +188,18 @@ def test_implied_hover_thrust_from_the_vertical_estimate():
     assert math.isclose(implied_hover_thrust(do, 0.5, GRAVITY_M_S2), 0.49, rel_tol=1e-12)
     smc = Series("smc", "attitude", t, z, z, t * 0, t * 0, None, d_hat, ())
     assert implied_hover_thrust(smc, 0.5, GRAVITY_M_S2) is None
+
+
+def test_link_latency_joins_the_prediction_horizon():
+    from offboard.control.law import LOOP_PREDICTION_S
+    vehicle, ctrl_s = sih(0.07)
+    ctrl = build_controller(vehicle, ctrl_s, "smc_do", "attitude")
+    ctrl.set_link_latency(0.012)
+    assert math.isclose(ctrl.loop.params[LOOP_PREDICTION_S], 0.082)
+    ctrl.set_link_latency(math.nan)                                   # ignored
+    assert math.isclose(ctrl.loop.params[LOOP_PREDICTION_S], 0.082)
+    plain = build_controller(vehicle, dataclasses.replace(ctrl_s, loop=dataclasses.replace(ctrl_s.loop,
+                                                                                          prediction_s=0.0)),
+                             "smc_do", "attitude")
+    plain.set_link_latency(0.012)                                     # no prediction: the paper's law stays
+    assert plain.loop.params[LOOP_PREDICTION_S] == 0.0
