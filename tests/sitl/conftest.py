@@ -6,3 +6,25 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))   # sitl_harness for the tests here and elsewhere
+
+
+import pytest  # noqa: E402
+
+from sitl_harness import ROOT, Px4Flight, fly_px4, px4_build  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def px4_sih_flight(tmp_path_factory):
+    """`get(law, wind_n_m_s)`: the shipped configs/missions/px4_sih.yaml flown on a fresh PX4 boot, once per
+    (law, wind) for the whole test session, so the landing, acceptance and twin tests share the real flights."""
+    cache: dict[tuple[str, float], Px4Flight] = {}
+
+    def get(law: str, wind_n_m_s: float) -> Px4Flight:
+        key = (law, float(wind_n_m_s))
+        if key not in cache:
+            tmp = tmp_path_factory.mktemp(f"px4_sih_{law}_{wind_n_m_s:g}")
+            cache[key] = fly_px4(px4_build(), ROOT / "configs" / "missions" / "px4_sih.yaml", law, wind_n_m_s,
+                                 tmp, speed_factor=2.0)
+        return cache[key]
+
+    return get

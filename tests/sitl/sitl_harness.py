@@ -407,6 +407,45 @@ def observe(url: str, seconds: float = 2.0, source_system: int = 250) -> Vehicle
     return view
 
 
+UPRIGHT_DEG = 10.0          # tilt after disarm that still counts as upright
+
+
+@dataclass
+class Px4Flight:
+    """One flight on a fresh PX4 boot: what `offboard fly` did, and the vehicle as PX4 reports it afterwards."""
+    flight: Flight
+    after: VehicleView
+
+
+def fly_px4(build: Path, mission_src: Path, law: str, wind_n_m_s: float, tmp_path: Path,
+            speed_factor: Optional[float] = None) -> Px4Flight:
+    """Boot PX4 (`wind_n_m_s` north), fly a copy of `mission_src` with `law`, observe the vehicle, stop PX4."""
+    mission = mission_variant(mission_src, tmp_path, law=law)
+    speed = px4_speed() if speed_factor is None else speed_factor
+    with Px4Sitl(build, tmp_path / "px4", speed_factor=speed, wind_ned_m_s=(wind_n_m_s, 0.0, 0.0)) as px4:
+        f = fly(mission, px4.connect, tmp_path, timeout_s=200.0)
+        after = observe(f"udpin:0.0.0.0:{14540 + px4.instance}", 1.5)
+    return Px4Flight(f, after)
+
+
+def assert_landed_upright(pf: Px4Flight, rmse_bound_m: float) -> float:
+    """Exit 0, landed and disarmed by PX4's own account, upright, tracking below the bound; returns the RMSE after
+    5 s (m)."""
+    f, after = pf.flight, pf.after
+    assert f.code == 0, f.describe()
+    assert "landed and disarmed" in f.output, f.describe()
+    assert after.armed is False, f"still armed after the flight\n{f.describe()}"
+    assert after.landed_state == 1, f"PX4 landed_state {after.landed_state} (1 = on ground)\n{f.describe()}"
+    assert after.tilt_deg is not None and after.tilt_deg <= UPRIGHT_DEG, \
+        f"tilt after disarm {after.tilt_deg} deg\n{f.describe()}"
+    assert f.summary is not None
+    rmse = f.summary["rmse_position_after_5s_m"]
+    assert rmse < rmse_bound_m, f"RMSE after 5 s {rmse:.3f} m\n{f.describe()}"
+    landing = f.summary.get("landing", {})
+    assert landing.get("upright") is True, landing
+    return rmse
+
+
 def mission_variant(src: Path, tmp_path: Path, name: Optional[str] = None, **overrides) -> Path:
     """A copy of a shipped mission with top-level keys replaced (e.g. law='smc') and its vehicle / controller paths
     made absolute, written to tmp_path; the shipped file itself is flown unchanged otherwise."""

@@ -10,11 +10,9 @@ from __future__ import annotations
 
 import pytest
 
-from sitl_harness import ROOT, Px4Sitl, fly, mission_variant, px4_build
 
 pytestmark = pytest.mark.px4_sitl
 
-MISSION = ROOT / "configs" / "missions" / "px4_sih.yaml"
 PX4_OWN_M = {"calm": 0.44, "wind3n": 0.51}       # PX4's position controller fed the same spiral (best boot)
 TARGET_M = {"calm": 0.08, "wind3n": 0.12}
 PX4_SHARE = {"calm": 1 / 5, "wind3n": 1 / 4}
@@ -22,16 +20,12 @@ WIND_N = {"calm": 0.0, "wind3n": 3.0}
 
 
 @pytest.fixture(scope="module")
-def flights(tmp_path_factory):
-    """RMSE after 5 s of each (law, case) flight, flown once for the module (four fresh boots)."""
-    build = px4_build()
+def flights(px4_sih_flight):
+    """RMSE after 5 s of each (law, case) flight (the session's shared PX4 SIH flights, speed factor 2)."""
     out = {}
     for case in ("calm", "wind3n"):
         for law in ("smc", "smc_do"):
-            tmp = tmp_path_factory.mktemp(f"{law}_{case}")
-            mission = mission_variant(MISSION, tmp, law=law)
-            with Px4Sitl(build, tmp / "px4", speed_factor=2.0, wind_ned_m_s=(WIND_N[case], 0.0, 0.0)) as px4:
-                f = fly(mission, px4.connect, tmp, timeout_s=200.0)
+            f = px4_sih_flight(law, WIND_N[case]).flight
             assert f.code == 0 and f.summary is not None, f.describe()
             out[law, case] = f.summary["rmse_position_after_5s_m"]
             print(f"PX4 SIH {case} {law}: RMSE after 5 s {out[law, case]:.4f} m")

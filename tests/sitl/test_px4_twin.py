@@ -3,8 +3,9 @@
 lockstep (real UDP; the mean of three estimator seeds, a single flight on either varies by about +-15 %): the
 position RMSE after 5 s within 0.7-1.3x of each other.
 
-Two of the four pairs are flown here (CI time: one PX4 flight each); all four, twice each on PX4, are in
-docs/mock.md. Run: PX4_SITL_BUILD=path/to/build/px4_sitl_default python -m pytest -q tests/sitl -m px4_sitl."""
+Two of the four pairs are flown here (their PX4 side is the session's shared px4_sih flight); all four,
+twice each on PX4, are in docs/mock.md.
+Run: PX4_SITL_BUILD=path/to/build/px4_sitl_default python -m pytest -q tests/sitl -m px4_sitl."""
 from __future__ import annotations
 
 import numpy as np
@@ -12,7 +13,7 @@ import pytest
 
 from offboard.commands.fly import fly_async, summary
 from offboard.settings import load_mission, load_vehicle
-from sitl_harness import ROOT, Px4Sitl, fly, mission_variant, px4_build, px4_speed
+from sitl_harness import ROOT, mission_variant
 
 pytestmark = pytest.mark.px4_sitl
 
@@ -43,11 +44,8 @@ async def _twin_rmse(mission_path, wind_n_m_s: float) -> list[float]:
 
 
 @pytest.mark.parametrize("law,wind_n_m_s", [("smc_do", 0.0), ("smc", 3.0)], ids=["smc_do-calm", "smc-wind3n"])
-async def test_mock_twin_rmse_within_0_7_to_1_3_of_px4(tmp_path, law, wind_n_m_s):
-    build = px4_build()
-    mission = mission_variant(MISSION, tmp_path, name="px4.yaml", law=law)
-    with Px4Sitl(build, tmp_path / "px4", speed_factor=px4_speed(), wind_ned_m_s=(wind_n_m_s, 0.0, 0.0)) as px4:
-        f = fly(mission, px4.connect, tmp_path, timeout_s=200.0)
+async def test_mock_twin_rmse_within_0_7_to_1_3_of_px4(tmp_path, px4_sih_flight, law, wind_n_m_s):
+    f = px4_sih_flight(law, wind_n_m_s).flight
     assert f.summary is not None, f"PX4 flight did not track\n{f.describe()}"
     real = f.summary["rmse_position_after_5s_m"]
     twin = await _twin_rmse(mission_variant(MISSION, tmp_path, name="twin.yaml", law=law,
