@@ -28,6 +28,7 @@ import math
 
 import numpy as np
 
+from offboard.frames import quat_multiply_tuple
 from offboard.jit import njit
 from offboard.settings import EstimatorSettings
 
@@ -96,17 +97,6 @@ def _rotvec_quat(vx: float, vy: float, vz: float) -> tuple[float, float, float, 
 
 
 @njit
-def _qmul(a: tuple[float, float, float, float], b: tuple[float, float, float, float]
-          ) -> tuple[float, float, float, float]:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
-
-
-@njit
 def attitude_error_quat(x: np.ndarray) -> tuple[float, float, float, float]:
     """The attitude error of state x as a unit quaternion (body frame)."""
     a = EST_X_SMOOTH + 6
@@ -128,8 +118,8 @@ def estimate_into(p: np.ndarray, x: np.ndarray, truth: np.ndarray, out: np.ndarr
     q = (truth[X_QUAT], truth[X_QUAT + 1], truth[X_QUAT + 2], truth[X_QUAT + 3])
     if lat > 0.0:
         w = X_RATES_FRD_RAD_S
-        q = _qmul(q, _rotvec_quat(-lat * truth[w], -lat * truth[w + 1], -lat * truth[w + 2]))
-    q = _qmul(q, attitude_error_quat(x))
+        q = quat_multiply_tuple(q, _rotvec_quat(-lat * truth[w], -lat * truth[w + 1], -lat * truth[w + 2]))
+    q = quat_multiply_tuple(q, attitude_error_quat(x))
     n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     if q[0] < 0.0:
         n = -n

@@ -17,7 +17,7 @@ from typing import Sequence
 
 import numpy as np
 
-from offboard.frames import euler_to_quat
+from offboard.frames import euler_to_quat, quat_multiply_tuple
 from offboard.jit import njit
 from offboard.settings import VehicleSettings
 
@@ -103,7 +103,7 @@ def plant_step(mode: int, dt_s: float, thrust_full_n: float, x: np.ndarray, dyn_
         else:
             q = (dyn_x[X_QUAT], dyn_x[X_QUAT + 1], dyn_x[X_QUAT + 2], dyn_x[X_QUAT + 3])
             if x[X_HAS_ATT_ERR] != 0.0:
-                q = _qmul4(q, (x[X_ATT_ERR], x[X_ATT_ERR + 1], x[X_ATT_ERR + 2], x[X_ATT_ERR + 3]))
+                q = quat_multiply_tuple(q, (x[X_ATT_ERR], x[X_ATT_ERR + 1], x[X_ATT_ERR + 2], x[X_ATT_ERR + 3]))
             if mode == MODE_POSITION:
                 q_sp, thrust_norm = position_control(
                     pos_p, pos_x, dt_s, _get3(dyn_x, X_POS_NED_M), _get3(dyn_x, X_VEL_NED_M_S), x[X_YAW_SP],
@@ -143,17 +143,6 @@ def plant_step(mode: int, dt_s: float, thrust_full_n: float, x: np.ndarray, dyn_
     rigid_body_step(dyn_p, dyn_x, step_dt_s, cmd, force, torque_ext, wind)
     x[X_STEPS] += 1.0
     return False
-
-
-@njit
-def _qmul4(a: tuple[float, float, float, float], b: tuple[float, float, float, float]
-           ) -> tuple[float, float, float, float]:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
 
 
 @njit

@@ -17,11 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from offboard.frames import GRAVITY_M_S2
+from offboard.frames import GRAVITY_M_S2, quat_multiply_tuple
 from offboard.settings import VehicleSettings
 
 from .dynamics import X_POS_NED_M, X_QUAT, X_RATES_FRD_RAD_S, X_VEL_NED_M_S
-from .estimator import Estimator, _qmul, is_modelled
+from .estimator import Estimator, is_modelled
 from .plant import Plant
 
 ATTITUDE_IGNORE = 128   # SET_ATTITUDE_TARGET type_mask bit: body rates are the setpoint
@@ -101,7 +101,7 @@ def replay(vehicle: VehicleSettings, sp: dict[str, np.ndarray], t_start_s: float
         est.advance(0.0, dyn_x := plant.dynamics.x)
         w, x, y, z = est.attitude_error_quat
         q0 = plant.dynamics.x[X_QUAT:X_QUAT + 4].copy()
-        dyn_x[X_QUAT:X_QUAT + 4] = _qmul(tuple(q0), (w, -x, -y, -z))
+        dyn_x[X_QUAT:X_QUAT + 4] = quat_multiply_tuple(tuple(q0), (w, -x, -y, -z))
     n_steps = int(round((t_end_s - t_start_s) / physics_dt_s))
     every = max(1, int(round(sample_dt_s / physics_dt_s)))
     step_of = np.round((t_sp[sel] - t_start_s) / physics_dt_s).astype(int)
