@@ -3,30 +3,18 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
-import math
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from ..cluster import DEFAULT_CHUNK_RUNS, ClusterError, Job, Runner
+from ..cluster import ClusterError, Job, Runner
 from ..config import ConfigError
 from ..settings import load_controller, load_scenario
-from ..sweep import DEFAULT_VARY, METRICS, aggregate, parse_vary, sample, table, truth_and_model
+from ..sweep import METRICS, aggregate, sample, table, truth_and_model
+from .batch_cli import OneLineError, ProgressLine, add_batch_options, batch_options, number, prepare, write_json
 from .preflight import output_dir, output_file
-
-_HELP_VARY = (f"what to vary, comma-separated (default {DEFAULT_VARY.replace('%', '%%')}): mass=+-P%% "
-              "(true mass; the controller keeps the vehicle file's), inertia=+-P%% (true inertia, all axes), "
-              "hover_thrust=+-P%% (the controller's "
-              "hover-thrust belief), wind_seed (each run its own Dryden turbulence seed; if the scenario has "
-              "Dryden turbulence off, this turns it on with the scenario's dryden settings - the defaults "
-              "sigma 0.5/0.5/0.25 m/s, length scales 200/200/50 m, airspeed 5 m/s - unless set)")
-
-
-class _OneLineError(Exception):
-    pass
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -37,41 +25,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--n", default="1000", help="runs per controller (default 1000)")
     p.add_argument("--controller-file", metavar="FILE.yaml", default=None, help="fly these gains instead of the "
                    "scenario's controller file (e.g. the result of offboard tune)")
-    p.add_argument("--vary", default=DEFAULT_VARY, help=_HELP_VARY)
     p.add_argument("--controller", default="smc,smc_do", help="comma-separated list of smc, smc_do "
                    "(default smc,smc_do); every controller flies the same sampled runs")
-    p.add_argument("--seed", default="0", help="seed of the sampling (default 0): same seed, same runs")
     p.add_argument("--geofence-m", default="1.0", help="a run stays within the geofence if its 3-D position "
                    "error never exceeds this many metres (default 1.0)")
-    p.add_argument("--duration-s", default=None, help="override the scenario's duration (s)")
     p.add_argument("--jobs", default=None, help="worker processes sharing the runs (default 1; 2 helps on two idle "
                    "cores)")
-    p.add_argument("--scheduler", metavar="ADDRESS", default=None, help="run the batch in chunks on a Dask "
-                   "cluster: 'local' starts one on this machine (a worker per core), tcp://HOST:8786 uses a running "
-                   "dask-scheduler (needs pip install \".[cluster]\"); the per-run results equal the in-process "
-                   "ones. Default: in-process")
-    p.add_argument("--chunk-runs", default=str(DEFAULT_CHUNK_RUNS), help=f"runs per cluster task with --scheduler "
-                   f"(default {DEFAULT_CHUNK_RUNS})")
-    p.add_argument("--json", metavar="PATH", help="write the summary and the per-run numbers as JSON")
-    p.add_argument("--plots", metavar="DIR", help="write a histogram PNG of the per-run metrics into DIR")
+    add_batch_options(
+        p, seed_help="seed of the sampling (default 0): same seed, same runs",
+        duration_help="override the scenario's duration (s)",
+        scheduler_help="run the batch in chunks on a Dask cluster: 'local' starts one on this machine (a worker per "
+        "core), tcp://HOST:8786 uses a running dask-scheduler (needs pip install \".[cluster]\"); the per-run "
+        "results equal the in-process ones. Default: in-process",
+        json_help="write the summary and the per-run numbers as JSON",
+        plots_help="write a histogram PNG of the per-run metrics into DIR")
     p.set_defaults(func=run)
-
-    def error(message: str) -> None:   # one line, exit 2 (argparse would print the usage too)
-        print(f"offboard sweep: {message}", file=sys.stderr)
-        sys.exit(2)
-    p.error = error  # type: ignore[method-assign]
-
-
-def _number(text: str, name: str, kind=float, lo: float | None = None, hi: float | None = None):
-    try:
-        v = kind(text)
-    except (TypeError, ValueError):
-        raise _OneLineError(f"{name}: {text!r} is not {'an integer' if kind is int else 'a number'}") from None
-    if isinstance(v, float) and not math.isfinite(v):
-        raise _OneLineError(f"{name}: {text!r} must be finite")
-    if (lo is not None and v < lo) or (hi is not None and v > hi):
-        raise _OneLineError(f"{name}: {text} is outside {lo}..{hi}")
-    return v
 
 
 def _parse(args: argparse.Namespace) -> dict:
@@ -79,46 +47,14 @@ def _parse(args: argparse.Namespace) -> dict:
     try:
         laws = parse_controllers(args.controller)
     except ConfigError as exc:
-        raise _OneLineError(str(exc)) from None
-    try:
-        spec = parse_vary(args.vary)
-    except ValueError as exc:
-        raise _OneLineError(str(exc)) from None
-    return {"laws": list(dict.fromkeys(laws)), "spec": spec,
-            "n": _number(args.n, "--n", int, 1, 1_000_000),
-            "seed": _number(args.seed, "--seed", int, 0, 2**63 - 1),
-            "geofence_m": _number(args.geofence_m, "--geofence-m", float, 0.0, 1e6),
-            "duration_s": None if args.duration_s is None else _number(args.duration_s, "--duration-s", float,
-                                                                       0.01, 3600.0),
-            "jobs": None if args.jobs is None else _number(args.jobs, "--jobs", int, 1, 64),
-            "chunk_runs": _number(args.chunk_runs, "--chunk-runs", int, 1, 1_000_000),
-            "scheduler": _scheduler(args)}
-
-
-def _scheduler(args: argparse.Namespace) -> str | None:
-    if args.scheduler is None:
-        return None
-    if args.jobs is not None:
-        raise _OneLineError("--jobs and --scheduler exclude each other (a cluster has its own workers)")
-    s = args.scheduler.strip()
-    if not s:
-        raise _OneLineError("--scheduler: empty; expected 'local' or an address such as tcp://HOST:8786")
-    return s
-
-
-def _prepare(scenario, spec, duration_s, output: str | None = None):
-    """The scenario as a sweep flies it: its output unless `output` says otherwise, the duration override, Dryden
-    on when each run gets its own wind seed."""
-    sf = scenario.file
-    if output is not None:
-        sf = dataclasses.replace(sf, output=output)
-    if duration_s is not None:
-        sf = dataclasses.replace(sf, duration_s=duration_s)
-    if spec.wind_seed and not sf.disturbance.dryden.enabled:
-        dist = sf.disturbance
-        sf = dataclasses.replace(sf, disturbance=dataclasses.replace(
-            dist, dryden=dataclasses.replace(dist.dryden, enabled=True)))
-    return dataclasses.replace(scenario, file=sf)
+        raise OneLineError(str(exc)) from None
+    opts = batch_options(args, 2**63 - 1)
+    if opts["scheduler"] is not None and args.jobs is not None:
+        raise OneLineError("--jobs and --scheduler exclude each other (a cluster has its own workers)")
+    return {**opts, "laws": list(dict.fromkeys(laws)),
+            "n": number(args.n, "--n", int, 1, 1_000_000),
+            "geofence_m": number(args.geofence_m, "--geofence-m", float, 0.0, 1e6),
+            "jobs": None if args.jobs is None else number(args.jobs, "--jobs", int, 1, 64)}
 
 
 def _fly(scenario, laws, params, progress):
@@ -135,26 +71,18 @@ def _worker(scenario, laws, params, job, queue) -> None:
 
 
 class _Progress:
+    """The share done of each worker, shown as their mean on one progress line."""
+
     def __init__(self, jobs: int, n: int, laws: list[str]) -> None:
         self.frac = [0.0] * jobs
-        self.label = f"sweep {n} runs x {', '.join(laws)}"
-        self.t0 = time.perf_counter()
-        self._last = 0.0
+        self.line = ProgressLine(f"sweep {n} runs x {', '.join(laws)}")
 
     def update(self, job: int, frac: float, force: bool = False) -> None:
         self.frac[job] = frac
-        now = time.perf_counter()
-        if not force and now - self._last < 0.25:
-            return
-        self._last = now
-        total = sum(self.frac) / len(self.frac)
-        bar = "#" * int(30 * total)
-        sys.stderr.write(f"\r{self.label} [{bar:<30}] {100 * total:3.0f}%  {now - self.t0:5.1f} s")
-        sys.stderr.flush()
+        self.line.show(sum(self.frac) / len(self.frac), force=force)
 
     def done(self) -> None:
-        sys.stderr.write("\n")
-        sys.stderr.flush()
+        self.line.close()
 
 
 def _run_all(scenario, laws: list[str], params, jobs: int, bar: _Progress, runner: Runner | None = None) -> dict:
@@ -203,7 +131,7 @@ def _run_processes(scenario, all_laws, all_params, chunks, bar: _Progress) -> di
     for p in procs:
         p.join(timeout=5.0)
     if errors:
-        raise _OneLineError("; ".join(errors))
+        raise OneLineError("; ".join(errors))
     return {k: np.concatenate([results[j][k] for j in range(len(chunks))]) for k in results[0]}
 
 
@@ -245,10 +173,10 @@ def run(args: argparse.Namespace) -> int:
         scenario = load_scenario(args.scenario)
         if args.controller_file:
             scenario = dataclasses.replace(scenario, controller=load_controller(args.controller_file))
-        scenario = _prepare(scenario, opts["spec"], opts["duration_s"])
+        scenario = prepare(scenario, opts["spec"], opts["duration_s"])
         output_file("--json", args.json)
         output_dir("--plots", args.plots)
-    except _OneLineError as exc:
+    except OneLineError as exc:
         print(f"offboard sweep: {exc}", file=sys.stderr)
         return 2
     from mock_autopilot.batch import BatchParameters   # the bundled vehicle, only when simulating
@@ -272,10 +200,10 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     try:
         per_law = _run_all(scenario, laws, params, jobs, bar, runner)
-    except (_OneLineError, ValueError, ClusterError) as exc:
+    except (OneLineError, ValueError, ClusterError) as exc:
         bar.done()
         print(f"offboard sweep: {exc}", file=sys.stderr)
-        return 2 if isinstance(exc, _OneLineError) else 1
+        return 2 if isinstance(exc, OneLineError) else 1
     except ConfigError:
         bar.done()
         raise
@@ -295,18 +223,16 @@ def run(args: argparse.Namespace) -> int:
           f"{where if runner is not None else str(jobs) + ' process' + ('es' if jobs > 1 else '')})")
     print(table(summary, opts["geofence_m"]))
     if args.json:
-        doc = {"scenario": str(args.scenario), "controller_file": args.controller_file,
-               "vehicle": scenario.vehicle.name, "n": n, "seed": opts["seed"],
-               "vary": opts["spec"].describe(), "geofence_m": opts["geofence_m"], "duration_s": sf.duration_s,
-               "dryden": bool(sf.disturbance.dryden.enabled), "wall_time_s": round(wall, 3), "jobs": jobs,
-               "scheduler": opts["scheduler"],
-               "controllers": summary,
-               "runs": {"mass_error": samples.mass.tolist(), "inertia_error": samples.inertia.tolist(),
-                        "hover_thrust_error": samples.hover_thrust.tolist(), "seed": samples.seed.tolist(),
-                        **{law: {k: [None if not math.isfinite(x) else x for x in m[k].tolist()]
-                                 for k in METRICS} for law, m in per_law.items()}}}
-        path = Path(args.json)
-        path.write_text(json.dumps(doc, indent=1) + "\n")
+        write_json(args.json, {
+            "scenario": str(args.scenario), "controller_file": args.controller_file,
+            "vehicle": scenario.vehicle.name, "n": n, "seed": opts["seed"],
+            "vary": opts["spec"].describe(), "geofence_m": opts["geofence_m"], "duration_s": sf.duration_s,
+            "dryden": bool(sf.disturbance.dryden.enabled), "wall_time_s": round(wall, 3), "jobs": jobs,
+            "scheduler": opts["scheduler"],
+            "controllers": summary,
+            "runs": {"mass_error": samples.mass, "inertia_error": samples.inertia,
+                     "hover_thrust_error": samples.hover_thrust, "seed": samples.seed,
+                     **{law: {k: m[k] for k in METRICS} for law, m in per_law.items()}}})
     if args.plots:
         print(f"plots: {_plot(per_law, args.plots, opts['geofence_m'])}")
     return 0

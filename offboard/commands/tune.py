@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import shlex
 import sys
@@ -16,14 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cluster import DEFAULT_CHUNK_RUNS, ClusterError, Job, Runner
+from ..cluster import ClusterError, Job, Runner
 from ..build import build_trajectory, check_feasible
 from ..config import ConfigError
 from ..settings import load_controller, load_scenario
-from ..sweep import DEFAULT_VARY, Samples, parse_vary, sample, truth_and_model
+from ..sweep import Samples, sample, truth_and_model
 from ..tune import (Constraints, Evaluation, ParameterSpace, controller_yaml, diverged_runs, evaluate, gains_of,
                     faster, margin_corners, round_gains)
-from .sweep import _HELP_VARY, _number, _OneLineError, _prepare
+from .batch_cli import OneLineError, ProgressLine, add_batch_options, batch_options, number, prepare, write_json
 
 BATCH_OUTPUTS = ("torque", "attitude")   # what mock_autopilot.batch.run_batch flies
 SIGMA0 = 0.5   # initial CMA-ES step in log-space: a factor of e^0.5 = 1.65 on each gain group
@@ -40,12 +39,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--law", default="smc_do", help="smc or smc_do (default smc_do): the law the gains are for")
     p.add_argument("--output", default=None, help="torque or attitude (default: the first scenario's output): "
                    "what the batch simulator flies; attitude runs the mock's PX4-like inner loop")
-    p.add_argument("--vary", default=DEFAULT_VARY, help=_HELP_VARY)
     p.add_argument("--n-per-candidate", default="16", help="runs per scenario each candidate flies (default 16; "
                    "the same runs for every candidate)")
     p.add_argument("--budget", default="400", help="candidate evaluations (default 400, the base file included)")
     p.add_argument("--popsize", default=None, help="CMA-ES population per generation (default 4 + 3 ln(dimension))")
-    p.add_argument("--seed", default="0", help="seed of the sampled runs and of CMA-ES (default 0)")
     p.add_argument("--channels", default="tied", choices=("tied", "all"), help="tied (default): one factor for "
                    "x and y, one for roll and pitch; all: every channel its own")
     p.add_argument("--max-saturation", default="0.02", help="largest mean share of ticks in thrust/tilt "
@@ -62,50 +59,36 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "10 %% above the base file's (default 3.0; 0 or 1: off)")
     p.add_argument("--check-n", default="100", help="runs per scenario of the held-out check of base vs tuned "
                    "(other seeds than the tuning runs; default 100, 0: none)")
-    p.add_argument("--duration-s", default=None, help="override the scenarios' duration (s)")
-    p.add_argument("--scheduler", metavar="ADDRESS", default=None, help="evaluate on a Dask cluster: 'local' or "
-                   "tcp://HOST:8786 (pip install \".[cluster]\"); same result as in-process")
-    p.add_argument("--chunk-runs", default=str(DEFAULT_CHUNK_RUNS), help=f"runs per cluster task (default "
-                   f"{DEFAULT_CHUNK_RUNS})")
-    p.add_argument("--json", metavar="PATH", help="write the history, the gains and the before/after numbers")
-    p.add_argument("--plots", metavar="DIR", help="write tune_convergence.png and tune_rmse.png into DIR")
+    add_batch_options(
+        p, seed_help="seed of the sampled runs and of CMA-ES (default 0)",
+        duration_help="override the scenarios' duration (s)",
+        scheduler_help="evaluate on a Dask cluster: 'local' or tcp://HOST:8786 (pip install \".[cluster]\"); same "
+        "result as in-process",
+        json_help="write the history, the gains and the before/after numbers",
+        plots_help="write tune_convergence.png and tune_rmse.png into DIR")
     p.set_defaults(func=run)
-
-    def error(message: str) -> None:   # one line, exit 2 (argparse would print the usage too)
-        print(f"offboard tune: {message}", file=sys.stderr)
-        sys.exit(2)
-    p.error = error  # type: ignore[method-assign]
 
 
 def _parse(args: argparse.Namespace) -> dict:
     if args.law not in ("smc", "smc_do"):
-        raise _OneLineError(f"--law: {args.law!r} is not one of smc, smc_do")
+        raise OneLineError(f"--law: {args.law!r} is not one of smc, smc_do")
     if args.output is not None and args.output not in ("attitude", "rates", "torque"):
-        raise _OneLineError(f"--output: {args.output!r} is not one of attitude, rates, torque")
-    try:
-        spec = parse_vary(args.vary)
-    except ValueError as exc:
-        raise _OneLineError(str(exc)) from None
-    if args.scheduler is not None and not args.scheduler.strip():
-        raise _OneLineError("--scheduler: empty; expected 'local' or an address such as tcp://HOST:8786")
+        raise OneLineError(f"--output: {args.output!r} is not one of attitude, rates, torque")
+    opts = batch_options(args, 2**32 - 2)          # CMA-ES takes the seed + 1 below 2**32
     out = Path(args.out)
     if out.exists() and out.is_dir():
-        raise _OneLineError(f"--out: {out} is a directory; expected a file name such as tuned.yaml")
-    return {"spec": spec,
-            "n": _number(args.n_per_candidate, "--n-per-candidate", int, 1, 100_000),
-            "budget": _number(args.budget, "--budget", int, 2, 1_000_000),
-            "popsize": None if args.popsize is None else _number(args.popsize, "--popsize", int, 2, 10_000),
-            "seed": _number(args.seed, "--seed", int, 0, 2**32 - 2),
+        raise OneLineError(f"--out: {out} is a directory; expected a file name such as tuned.yaml")
+    return {**opts,
+            "n": number(args.n_per_candidate, "--n-per-candidate", int, 1, 100_000),
+            "budget": number(args.budget, "--budget", int, 2, 1_000_000),
+            "popsize": None if args.popsize is None else number(args.popsize, "--popsize", int, 2, 10_000),
             "constraints": Constraints(
-                max_saturation_share=_number(args.max_saturation, "--max-saturation", float, 0.0, 1.0),
-                max_chatter_ratio=_number(args.max_chatter_ratio, "--max-chatter-ratio", float, 1.0, 1e6),
-                divergence_m=_number(args.divergence_m, "--divergence-m", float, 0.01, 1e6),
-                margin=_number(args.margin, "--margin", float, 0.0, 4.0),
-                speed_margin=_number(args.speed_margin, "--speed-margin", float, 0.0, 10.0)),
-            "check_n": _number(args.check_n, "--check-n", int, 0, 1_000_000),
-            "duration_s": None if args.duration_s is None else _number(args.duration_s, "--duration-s", float,
-                                                                       0.01, 3600.0),
-            "chunk_runs": _number(args.chunk_runs, "--chunk-runs", int, 1, 1_000_000)}
+                max_saturation_share=number(args.max_saturation, "--max-saturation", float, 0.0, 1.0),
+                max_chatter_ratio=number(args.max_chatter_ratio, "--max-chatter-ratio", float, 1.0, 1e6),
+                divergence_m=number(args.divergence_m, "--divergence-m", float, 0.01, 1e6),
+                margin=number(args.margin, "--margin", float, 0.0, 4.0),
+                speed_margin=number(args.speed_margin, "--speed-margin", float, 0.0, 10.0)),
+            "check_n": number(args.check_n, "--check-n", int, 0, 1_000_000)}
 
 
 def _load(args, opts) -> tuple[list, object, str]:
@@ -117,14 +100,14 @@ def _load(args, opts) -> tuple[list, object, str]:
         base = scenarios[0].controller
         for sc in scenarios[1:]:
             if sc.controller != base:
-                raise _OneLineError(f"{sc.path}: controller: names other gains than {scenarios[0].path}; give "
+                raise OneLineError(f"{sc.path}: controller: names other gains than {scenarios[0].path}; give "
                                     "--controller-file BASE.yaml to say which file to start from")
     scenarios = [dataclasses.replace(sc, controller=base) for sc in scenarios]
     output = args.output or scenarios[0].file.output
     if output not in BATCH_OUTPUTS:
         where = "--output" if args.output else f"{scenarios[0].path}: output"
-        raise _OneLineError(f"{where}: the batch simulator flies {' or '.join(BATCH_OUTPUTS)}, not {output!r}")
-    scenarios = [_prepare(sc, opts["spec"], opts["duration_s"], output) for sc in scenarios]
+        raise OneLineError(f"{where}: the batch simulator flies {' or '.join(BATCH_OUTPUTS)}, not {output!r}")
+    scenarios = [prepare(sc, opts["spec"], opts["duration_s"], output) for sc in scenarios]
     return scenarios, base, output
 
 
@@ -132,24 +115,16 @@ class _Bar:
     """Progress on stderr: evaluations done of the budget, the best objective so far, wall time."""
 
     def __init__(self, budget: int) -> None:
-        self.budget, self.t0, self._last = budget, time.perf_counter(), 0.0
+        self.budget = budget
         self.best = math.inf
-        self.done = 0
+        self.line = ProgressLine("tune")
 
     def show(self, evals: float, force: bool = False) -> None:
-        now = time.perf_counter()
-        if not force and now - self._last < 0.5:
-            return
-        self._last = now
-        frac = min(evals / self.budget, 1.0)
         best = "-" if not math.isfinite(self.best) else f"{1000.0 * self.best:.3f} mm"
-        sys.stderr.write(f"\rtune [{'#' * int(30 * frac):<30}] {evals:5.0f}/{self.budget} evals  best {best}  "
-                         f"{now - self.t0:6.1f} s")
-        sys.stderr.flush()
+        self.line.show(evals / self.budget, f"{evals:5.0f}/{self.budget} evals  best {best}", force)
 
     def close(self) -> None:
-        sys.stderr.write("\n")
-        sys.stderr.flush()
+        self.line.close()
 
 
 def _params(scenario, samples):
@@ -303,19 +278,6 @@ def _summary(per_scenario: list[dict], constraints: Constraints) -> list[dict]:
     return out
 
 
-def _finite(v):
-    """JSON-safe copy: inf/nan -> None, numpy scalars -> Python."""
-    if isinstance(v, dict):
-        return {k: _finite(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_finite(x) for x in v]
-    if isinstance(v, (float, np.floating)):
-        return float(v) if math.isfinite(v) else None
-    if isinstance(v, np.integer):
-        return int(v)
-    return v
-
-
 def _fmt_m(v: float) -> str:
     return "inf" if not math.isfinite(v) else f"{1000.0 * v:.3f}"
 
@@ -390,9 +352,9 @@ def run(args: argparse.Namespace) -> int:
         scenarios, base, output = _load(args, opts)
         space = ParameterSpace(base, args.law, output, tied=args.channels == "tied")
         if space.dimension == 0:
-            raise _OneLineError("nothing to tune: every gain of the base file is 0 or pinned by the schema")
+            raise OneLineError("nothing to tune: every gain of the base file is 0 or pinned by the schema")
         import cma  # noqa: F401  (checked before the work starts)
-    except _OneLineError as exc:
+    except OneLineError as exc:
         print(f"offboard tune: {exc}", file=sys.stderr)
         return 2
     except ImportError:
@@ -401,7 +363,7 @@ def run(args: argparse.Namespace) -> int:
     spec, n, seed, c = opts["spec"], opts["n"], opts["seed"], opts["constraints"]
     names = [Path(p).stem for p in args.scenarios]
     try:
-        runner = Runner(args.scheduler.strip() if args.scheduler else None, opts["chunk_runs"])
+        runner = Runner(opts["scheduler"], opts["chunk_runs"])
     except ClusterError as exc:
         print(f"offboard tune: {exc}", file=sys.stderr)
         return 2
@@ -492,9 +454,7 @@ def run(args: argparse.Namespace) -> int:
                "faster_reference": {"speed_margin": c.speed_margin, "runs": FAST_RUNS,
                                     "worst_rmse_after_5s_m": [{"base": b, "tuned": t} for b, t in fast_worst]},
                "check_runs": {"base": check[0], "tuned": check[1]} if check else None}
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(_finite(doc), indent=1) + "\n")
+        write_json(args.json, doc)
     if args.plots:
         before, after = check or on_tuning
         for p in _plot(history, names, before, after, args.plots):

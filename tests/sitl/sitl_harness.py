@@ -27,7 +27,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import Optional, TypeVar
 
 import pytest
 
@@ -123,8 +123,85 @@ def _tail(path: Path, n: int = 15) -> str:
         return "(no log)"
 
 
+_S = TypeVar("_S", bound="_SitlProcess")
+
+
+class _SitlProcess:
+    """What both boots share: a fresh `workdir`, the optional boot lock, the autopilot as a child in a process
+    group of its own writing `log_path` (its pid in WORKDIR/`pid_name`), a wait until it is ready (`_wait_ready`,
+    raising SitlError) and the stop (SIGTERM, after 10 s SIGKILL to the group). Subclasses are dataclasses with
+    `workdir` and `proc`; they give `log_path`, `pid_name`, `_command()` (argv, environment) and `_wait_ready()`.
+    Used as a context manager: boots on enter, stops on exit."""
+    workdir: Path
+    proc: Optional[subprocess.Popen]
+    pid_name = "sitl.pid"
+    signal_group = True          # SIGTERM to the whole process group (False: to the child alone)
+    restore_signals = True       # Popen's: the child starts with SIGPIPE etc. at their defaults
+
+    @property
+    def log_path(self) -> Path:
+        raise NotImplementedError
+
+    def _command(self) -> tuple[list[str], Optional[dict]]:
+        """(argv, environment or None for ours), called in the fresh working folder."""
+        raise NotImplementedError
+
+    def _wait_ready(self) -> None:
+        raise NotImplementedError
+
+    def start(self: _S) -> _S:
+        self._lock = _BootLock()
+        self._lock.acquire()
+        if self.workdir.exists():
+            shutil.rmtree(self.workdir)
+        self.workdir.mkdir(parents=True)
+        try:
+            argv, env = self._command()
+            log = open(self.log_path, "wb")
+            try:
+                self.proc = subprocess.Popen(argv, cwd=self.workdir, env=env, stdin=subprocess.DEVNULL, stdout=log,
+                                             stderr=subprocess.STDOUT, start_new_session=True,
+                                             restore_signals=self.restore_signals)
+            finally:
+                log.close()
+            (self.workdir / self.pid_name).write_text(f"{self.proc.pid}\n")
+            self._wait_ready()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def stop(self) -> None:
+        try:
+            p = self.proc
+            if p is None or p.poll() is not None:
+                return
+            try:
+                if self.signal_group:
+                    os.killpg(p.pid, signal.SIGTERM)
+                else:
+                    p.send_signal(signal.SIGTERM)
+            except ProcessLookupError:
+                return
+            try:
+                p.wait(10.0)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(5.0)
+        finally:
+            lock = getattr(self, "_lock", None)
+            if lock is not None:
+                lock.release()
+
+    def __enter__(self: _S) -> _S:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
 @dataclass
-class Px4Sitl:
+class Px4Sitl(_SitlProcess):
     """One PX4 SITL (SIH) boot in `workdir` (created, emptied). Use as a context manager: boots on enter (waits for
     "Ready for takeoff"), stops on exit. Instance N: offboard link binds UDP 14580+N and sends to 14540+N."""
     build: Path
@@ -135,6 +212,8 @@ class Px4Sitl:
     wind_ned_m_s: tuple = (0.0, 0.0, 0.0)                  # where the air moves to (this build's sih-wind.patch)
     boot_timeout_s: float = 60.0
     proc: Optional[subprocess.Popen] = None
+    pid_name = "px4.pid"
+    signal_group = False                                   # PX4 ends its own modules on SIGTERM
 
     @property
     def connect(self) -> str:
@@ -168,12 +247,7 @@ class Px4Sitl:
             (dst / f"px4-{m}").symlink_to("px4")
         return dst
 
-    def start(self) -> "Px4Sitl":
-        self._lock = _BootLock()
-        self._lock.acquire()
-        if self.workdir.exists():
-            shutil.rmtree(self.workdir)
-        self.workdir.mkdir(parents=True)
+    def _command(self) -> tuple[list[str], Optional[dict]]:
         bindir = self._bin()
         env = dict(os.environ, PX4_SIM_MODEL="sihsim_quadx", PX4_SIMULATOR="sihsim",
                    PX4_SIM_SPEED_FACTOR=f"{self.speed_factor:g}")
@@ -182,51 +256,23 @@ class Px4Sitl:
         for axis, v in zip("NED", self.wind_ned_m_s):
             if v:
                 env[f"PX4_SIH_WIND_{axis}"] = f"{float(v):g}"
-        log = open(self.log_path, "wb")
-        try:
-            self.proc = subprocess.Popen(
-                [str(bindir / "px4"), "-d", "-i", str(self.instance), "-w", str(self.workdir / "rootfs"),
-                 str(self.build / "etc")], cwd=self.workdir, env=env, stdin=subprocess.DEVNULL, stdout=log,
-                stderr=subprocess.STDOUT, start_new_session=True)
-        finally:
-            log.close()
-        (self.workdir / "px4.pid").write_text(f"{self.proc.pid}\n")
+        return [str(bindir / "px4"), "-d", "-i", str(self.instance), "-w", str(self.workdir / "rootfs"),
+                str(self.build / "etc")], env
+
+    def _wait_ready(self) -> None:
         t_end = time.monotonic() + self.boot_timeout_s
         while time.monotonic() < t_end:
             if b"Ready for takeoff" in self.log_path.read_bytes():
-                return self
+                return
             if self.proc.poll() is not None:
                 break
             time.sleep(0.2)
-        self.stop()
         raise SitlError(f"PX4 did not become ready within {self.boot_timeout_s:g} s (see {self.log_path}):\n"
                         f"{_tail(self.log_path)}")
 
-    def stop(self) -> None:
-        try:
-            p = self.proc
-            if p is None or p.poll() is not None:
-                return
-            p.send_signal(signal.SIGTERM)
-            try:
-                p.wait(10.0)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait(5.0)
-        finally:
-            lock = getattr(self, "_lock", None)
-            if lock is not None:
-                lock.release()
-
-    def __enter__(self) -> "Px4Sitl":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
 
 @dataclass
-class ArduPilotSitl:
+class ArduPilotSitl(_SitlProcess):
     """One ArduPilot Copter SITL boot in `workdir` (created, emptied), as run-sitl does. Context manager: boots on
     enter (waits until the EKF uses GPS), stops its process group on exit. SERIAL0 sends to
     127.0.0.1:14640+10*instance, SERIAL1 is a TCP server on 5762+10*instance."""
@@ -238,6 +284,7 @@ class ArduPilotSitl:
     params: dict = field(default_factory=dict)       # NAME -> value, added after the defaults
     boot_timeout_s: float = 120.0
     proc: Optional[subprocess.Popen] = None
+    restore_signals = False                          # SIGPIPE stays ignored (see _command)
 
     @property
     def connect(self) -> str:
@@ -251,38 +298,21 @@ class ArduPilotSitl:
     def log_path(self) -> Path:
         return self.workdir / "sitl.log"
 
-    def start(self) -> "ArduPilotSitl":
-        self._lock = _BootLock()
-        self._lock.acquire()
-        if self.workdir.exists():
-            shutil.rmtree(self.workdir)
-        self.workdir.mkdir(parents=True)
+    def _command(self) -> tuple[list[str], Optional[dict]]:
         defaults = self.defaults
         if self.params:
             extra = self.workdir / "extra.parm"
             extra.write_text("".join(f"{k} {v}\n" for k, v in self.params.items()))
             defaults = f"{defaults},{extra}"
         port = 14640 + 10 * self.instance
-        log = open(self.log_path, "wb")
-        try:
-            # SITL ends itself when its parent goes: give it a parent shell that lives as long as it does, in a
-            # process group of its own; SIGPIPE stays ignored (a TCP client closing must not end SITL)
-            self.proc = subprocess.Popen(
-                ["sh", "-c", '"$0" "$@"; exit $?', str(self.binary), "--model", "+", "--speedup",
-                 f"{self.speedup:g}", "--defaults", defaults, f"-I{self.instance}", "--serial0",
-                 f"udpclient:127.0.0.1:{port}"], cwd=self.workdir, stdin=subprocess.DEVNULL, stdout=log,
-                stderr=subprocess.STDOUT, start_new_session=True, restore_signals=False)
-        finally:
-            log.close()
-        (self.workdir / "sitl.pid").write_text(f"{self.proc.pid}\n")
-        try:
-            self._wait_gps()
-        except BaseException:
-            self.stop()
-            raise
-        return self
+        # SITL ends itself when its parent goes: give it a parent shell that lives as long as it does, in a
+        # process group of its own; SIGPIPE stays ignored (restore_signals False: a TCP client closing must not
+        # end SITL)
+        return ["sh", "-c", '"$0" "$@"; exit $?', str(self.binary), "--model", "+", "--speedup",
+                f"{self.speedup:g}", "--defaults", defaults, f"-I{self.instance}", "--serial0",
+                f"udpclient:127.0.0.1:{port}"], None
 
-    def _wait_gps(self) -> None:
+    def _wait_ready(self) -> None:
         from pymavlink import mavutil
         t_end = time.monotonic() + self.boot_timeout_s
         m = None
@@ -306,31 +336,6 @@ class ArduPilotSitl:
             m.close()
         raise SitlError(f"ArduPilot's EKF did not use GPS within {self.boot_timeout_s:g} s (see {self.log_path}):\n"
                         f"{_tail(self.log_path)}")
-
-    def stop(self) -> None:
-        try:
-            p = self.proc
-            if p is None or p.poll() is not None:
-                return
-            try:
-                os.killpg(p.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                return
-            try:
-                p.wait(10.0)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait(5.0)
-        finally:
-            lock = getattr(self, "_lock", None)
-            if lock is not None:
-                lock.release()
-
-    def __enter__(self) -> "ArduPilotSitl":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
 
 @dataclass
@@ -411,10 +416,14 @@ UPRIGHT_DEG = 10.0          # tilt after disarm that still counts as upright
 
 
 @dataclass
-class Px4Flight:
-    """One flight on a fresh PX4 boot: what `offboard fly` did, and the vehicle as PX4 reports it afterwards."""
+class SitlFlight:
+    """One flight on a fresh boot: what `offboard fly` did, and the vehicle as the autopilot reports it
+    afterwards."""
     flight: Flight
     after: VehicleView
+
+
+Px4Flight = SitlFlight      # a flight on PX4 (the name the PX4 tests and fixtures use)
 
 
 def fly_px4(build: Path, mission_src: Path, law: str, wind_n_m_s: float, tmp_path: Path,
@@ -428,14 +437,14 @@ def fly_px4(build: Path, mission_src: Path, law: str, wind_n_m_s: float, tmp_pat
     return Px4Flight(f, after)
 
 
-def assert_landed_upright(pf: Px4Flight, rmse_bound_m: float) -> float:
-    """Exit 0, landed and disarmed by PX4's own account, upright, tracking below the bound; returns the RMSE after
-    5 s (m)."""
+def assert_landed_upright(pf: SitlFlight, rmse_bound_m: float) -> float:
+    """Exit 0, landed and disarmed by the autopilot's own account (armed flag, EXTENDED_SYS_STATE on ground),
+    upright, tracking below the bound; returns the RMSE after 5 s (m)."""
     f, after = pf.flight, pf.after
     assert f.code == 0, f.describe()
     assert "landed and disarmed" in f.output, f.describe()
     assert after.armed is False, f"still armed after the flight\n{f.describe()}"
-    assert after.landed_state == 1, f"PX4 landed_state {after.landed_state} (1 = on ground)\n{f.describe()}"
+    assert after.landed_state == 1, f"landed_state {after.landed_state} (1 = on ground)\n{f.describe()}"
     assert after.tilt_deg is not None and after.tilt_deg <= UPRIGHT_DEG, \
         f"tilt after disarm {after.tilt_deg} deg\n{f.describe()}"
     assert f.summary is not None

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import pytest
 
-from sitl_harness import ROOT, ArduPilotSitl, ardupilot_binary, ardupilot_speed, fly, mission_variant, observe
+from sitl_harness import (ROOT, ArduPilotSitl, SitlFlight, ardupilot_binary, ardupilot_speed, assert_landed_upright,
+                          fly, mission_variant, observe)
 
 pytestmark = pytest.mark.ardupilot_sitl
 
-UPRIGHT_DEG = 10.0
 RMSE_BOUND_M = 0.3          # ArduPilot SITL: SMC+DO 0.024 m, SMC 0.15 m calm, 0.20 m in wind: a broken loop
 # a wind from the south (SIM_WIND_DIR is where it comes from) moves the air north; SIM_WIND_T=1: also near ground
 WIND_3N = {"SIM_WIND_SPD": 3, "SIM_WIND_DIR": 180, "SIM_WIND_T": 1}
@@ -27,13 +27,4 @@ def test_spiral_lands_upright(tmp_path, law, wind):
     with ArduPilotSitl(binary, defaults, tmp_path / "ardupilot", speedup=ardupilot_speed(), params=wind) as ap:
         f = fly(mission, ap.connect, tmp_path, timeout_s=240.0)
         after = observe(f"tcp:127.0.0.1:{ap.tcp_port}", 1.5)
-    assert f.code == 0, f.describe()
-    assert "landed and disarmed" in f.output, f.describe()
-    assert after.armed is False, f"still armed after the flight\n{f.describe()}"
-    assert after.tilt_deg is not None and after.tilt_deg <= UPRIGHT_DEG, \
-        f"tilt after disarm {after.tilt_deg} deg\n{f.describe()}"
-    assert f.summary is not None
-    rmse = f.summary["rmse_position_after_5s_m"]
-    assert rmse < RMSE_BOUND_M, f"RMSE after 5 s {rmse:.3f} m\n{f.describe()}"
-    landing = f.summary.get("landing", {})
-    assert landing.get("upright") is True, landing
+    assert_landed_upright(SitlFlight(f, after), RMSE_BOUND_M)
