@@ -39,7 +39,7 @@ from offboard.commands.fly import prepare  # noqa: E402
 from offboard.flight import FlightRunner  # noqa: E402
 from offboard.flight_core import TRACK, FlightCore  # noqa: E402
 from offboard.flightlog import FlightLog, read_log  # noqa: E402
-from offboard.link.autopilots import detect  # noqa: E402
+from offboard.link.autopilots import SetpointEncoder, detect  # noqa: E402
 from offboard.settings import load_mission  # noqa: E402
 
 RATE_HZ = 250.0
@@ -114,7 +114,8 @@ def make_runner(tmp: Path):
     runner.autopilot = detect(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
                                                                 0, 0, 0, 3))
     runner.target = (1, 1)
-    runner.core = core = FlightCore(mission, ctrl, runner.plan, runner.autopilot, runner.target, hover)
+    runner.encoder = SetpointEncoder(runner.autopilot, runner.target)
+    runner.core = core = FlightCore(mission, ctrl, runner.plan, hover)
     runner.log = FlightLog(mission.file.log_path)
     runner.plan.start_takeoff((0.0, 0.0, 0.0), 0.0)
     core.enter(TRACK, 0.0)

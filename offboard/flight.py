@@ -40,7 +40,7 @@ from .flightlog import (NUMERIC_COLUMNS, T_D_HAT, T_D_TRUE, T_POS, T_REF, T_T, T
                         FlightLog, tick_scalars, tick_values, warm_up)
 from .frames import quat_to_euler, quat_to_euler_tuple
 from .link.autopilots import Autopilot, ArduPilot, AP_GUIDED, AP_GUIDED_NOGPS, GUID_OPTIONS_THRUST_BIT, \
-    detect, hover_thrust_param, landed_state_name, result_name, takeoff_command
+    SetpointEncoder, detect, hover_thrust_param, landed_state_name, result_name, takeoff_command
 from .link.transport import LinkError, MavlinkLink, parse_url
 from .mavcodec import wire_index
 from .mavsign import message_ids
@@ -147,6 +147,7 @@ class FlightRunner:
         self._early: list = []                         # state sample values that came before the FlightCore
         self.core: Optional[FlightCore] = None
         self.autopilot: Optional[Autopilot] = None
+        self.encoder: Optional[SetpointEncoder] = None
         self.target = (1, 1)
         self.log: Optional[FlightLog] = None
         self.track = _Track()
@@ -277,6 +278,7 @@ class FlightRunner:
                 ap.guided_mode = AP_GUIDED_NOGPS if self.ms.ardupilot.guided_mode == "GUIDED_NOGPS" else AP_GUIDED
             self.autopilot = ap
             self.target = (m.get_srcSystem(), m.get_srcComponent())
+            self.encoder = SetpointEncoder(ap, self.target)
             self.link.lock_peer(*self.target)
             if self._first_hb is not None and not self._first_hb.done():
                 self._first_hb.set_result(m)
@@ -358,17 +360,21 @@ class FlightRunner:
         if first:
             self.say(f"offboard: bad state sample at t = {t_s:.3f} s ({reason}): holding the last setpoint for "
                      f"up to {self.ms.state_check.hold_s:g} s")
-        self._send_tick(res.message)
+        self._send_tick(res.setpoint, t_s)
 
-    def _send_tick(self, message) -> None:
-        """Queued commands, then the tick's setpoint (the lockstep answer is the last message of a tick)."""
+    def _send_tick(self, setpoint, t_s: float):
+        """Queued commands, then the tick's setpoint, stamped with the sample time t_s (the lockstep answer is the
+        last message of a tick); the message sent, or None."""
         if self._outbox:
             for msg in self._outbox:
                 self.link.send(msg)
             self._outbox.clear()
-        if message is not None:
-            self.link.send(message)
-            self._answer = message
+        if setpoint is None:
+            return None
+        message = self.encoder.encode(setpoint, round(t_s * 1000))
+        self.link.send(message)
+        self._answer = message
+        return message
 
     def _on_state(self, st: VehicleState, t_rx_ns: int) -> None:
         """A complete state sample: check, tick, send the setpoint; then (off the lockstep loop's critical path:
@@ -402,14 +408,13 @@ class FlightRunner:
             traceback.print_exc()
             self._handover(f"internal error in the control tick: {exc!r}", EXIT_FAILED)
             return
-        message = res.message
-        if message is not None and self._timesync_period is not None and (
+        if res.setpoint is not None and self._timesync_period is not None and (
                 self._timesync_next is None or t_s >= self._timesync_next - 1e-9) and core.phase in STREAMING:
             # a latency probe stamped with this sample's time, sent before the answer (a lockstep autopilot
             # reads it at the same instant of its time as the setpoint)
             self._timesync_next = t_s + self._timesync_period
             self._outbox.append(mavlink.MAVLink_timesync_message(0, self.latency.request(t_s)))
-        self._send_tick(message)
+        message = self._send_tick(res.setpoint, t_s)
         if message is not None and self.latency_ns is not None:
             self.latency_ns.append(time.perf_counter_ns() - t_rx_ns)
         self.ticks += 1
@@ -444,7 +449,7 @@ class FlightRunner:
             wall_s=time.monotonic() - self.t0_wall, t_s=t_s, t_track_s=core.t_track if phase == TRACK else NAN,
             ref_yaw_rad=NAN if ref is None else ref.yaw_rad, u=_NAN6 if out is None else out.u_tuple,
             d_hat=_NAN6 if out is None else out.d_hat_tuple, dist_force_ned_n=self._dist_f,
-            dist_torque_frd_n_m=self._dist_t, setpoint=res.setpoint or _NAN11,
+            dist_torque_frd_n_m=self._dist_t, setpoint=_NAN11 if res.setpoint is None else res.setpoint.columns(),
             link=(ls.rx_messages, ls.rx_bad, ls.rx_foreign, ls.rx_rejected, ls.tx_messages, ls.tx_errors),
             bad_samples=self.bad_samples)
         state = (st.position_ned_m, st.velocity_ned_m_s, st.quaternion, st.rates_frd_rad_s)
@@ -635,8 +640,7 @@ class FlightRunner:
             poke.cancel()
         ap = self.autopilot
         self.say(f"offboard: found {ap.name} (system {self.target[0]}), mode {ap.mode_name(self.custom_mode)}")
-        self.core = FlightCore(self.mission, self.controller, self.plan, self.autopilot, self.target,
-                               self.hover_thrust)
+        self.core = FlightCore(self.mission, self.controller, self.plan, self.hover_thrust)
         # a state sample that came before the core: answer it now (a lockstep autopilot waits for that)
         early, self._early = self._early, []
         for values in early:

@@ -1,9 +1,10 @@
-"""The pure flight logic (no sockets, clocks, files or asyncio; the runner in flight.py feeds it).
+"""The pure flight logic (no sockets, clocks, files, asyncio or MAVLink; the runner in flight.py feeds it).
 
 `StateAssembler` (telemetry messages -> VehicleState in autopilot time), `StateCheck` (plausibility of each
 sample), `LatencyEstimator` (TIMESYNC replies -> link latency), `check_limits` (geofence, tilt, minimum altitude),
 `leg_speed` + `FlightPlan` (the reference of each phase) and `FlightCore` (one tick: phase bookkeeping, reference,
-controller, what to send -> `TickResult`); the phase names and the program's exit codes.
+controller, the wire-neutral `Setpoint` to send -> `TickResult`; link/autopilots encodes it); the phase names
+and the program's exit codes.
 
 The controller (and its observer) is held at zero below the lift-off height outside tracking, so it never learns
 the ground reaction.
@@ -16,13 +17,13 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
+from .control.allocation import attitude_to_rates
 from .control.law import SlidingModeController
-from .control.types import ControlOutput, Reference, VehicleState
+from .control.types import ControlOutput, Reference, Setpoint, VehicleState
 from .frames import euler_to_quat, quat_multiply_tuple, quat_to_euler_tuple, wrap_pi
 from .jit import njit
-from .link.autopilots import Autopilot, attitude_to_rates, restamp
+from .link.autopilots import LANDED_ON_GROUND
 from .settings import Mission
 from .trajectory import Sample, Waypoints, min_jerk, reference
 
@@ -37,7 +38,6 @@ FLYING = (TAKEOFF, TRACK, LAND)
 EXIT_OK, EXIT_FAILED, EXIT_HANDOVER, EXIT_SIGINT, EXIT_SIGTERM = 0, 1, 3, 130, 143
 ATTITUDE_MATCH_S = 0.05           # attitude sample used with a position sample at most this far apart
 _ATTITUDE_MATCH_MS = ATTITUDE_MATCH_S * 1000
-LANDED_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
 
 
 class StateAssembler:
@@ -285,7 +285,6 @@ def check_limits(state: VehicleState, home_ned, safety, phase: str) -> Optional[
     return None
 
 
-_NAN6 = (math.nan,) * 6
 MIN_JERK_PEAK = 10.0 / math.sqrt(3.0)   # peak acceleration of a min-jerk leg = 5.77 L / T^2
 
 
@@ -409,11 +408,10 @@ class FlightPlan:
 
 @dataclass(slots=True)
 class TickResult:
-    """What one tick decided: the setpoint message to send (None: send nothing) and the log values."""
-    message: object = None
+    """What one tick decided: the setpoint to send (None: send nothing) and the log values."""
+    setpoint: Optional[Setpoint] = None
     reference: Optional[Reference] = None
     out: Optional[ControlOutput] = None
-    setpoint: tuple = ()                 # sp columns: q(4), thrust, rates(3), torque(3)
     breach: Optional[str] = None         # set by FlightCore.limits (after the setpoint went out)
     phase_done: Optional[str] = None     # a phase that ended at this tick
     held: bool = False                   # a bad sample: the last good setpoint again
@@ -425,13 +423,11 @@ class FlightCore:
     """Phase bookkeeping and one control tick, in autopilot time. Pure: the runner feeds state samples."""
 
     def __init__(self, mission: Mission, controller: SlidingModeController, plan: FlightPlan,
-                 autopilot: Autopilot, target: tuple[int, int], hover_thrust: float) -> None:
+                 hover_thrust: float) -> None:
         self.mission = mission
         self.ms = mission.file
         self.controller = controller
         self.plan = plan
-        self.autopilot = autopilot
-        self.target = target
         self.hover_thrust = hover_thrust
         self.phase = CONNECT
         self.phase_t0: float = 0.0
@@ -445,18 +441,16 @@ class FlightCore:
         self._contact_since: Optional[float] = None
         self._max_torque = np.asarray(mission.vehicle.max_torque_frd_n_m)
         self._gain = np.asarray(self.ms.rates_gain_per_s)
-        self.last_message = None             # the last setpoint sent for a good sample (held on bad ones)
-        self.last_setpoint: tuple = ()
+        self.last_setpoint: Optional[Setpoint] = None   # the last one sent for a good sample (held on bad ones)
         self.bad_since: Optional[float] = None
         self.bad_reason: Optional[str] = None
         self.bad_samples = 0
-        self._att_msg = None                 # the attitude setpoint message, reused tick after tick
         self._next: Optional[tuple] = None   # (phase, phase_t0, plan version, tau, reference) made by prepare()
         self._output = self.ms.output
 
     def hold(self, t_s: float, reason: str) -> TickResult:
-        """A bad state sample at t_s: the last good setpoint again, stamped t_s (so a lockstep autopilot moves on),
-        for at most state_check.hold_s of autopilot time; after that `failed` says why we must hand over."""
+        """A bad state sample at t_s: the last good setpoint again (sent stamped t_s, so a lockstep autopilot moves
+        on), for at most state_check.hold_s of autopilot time; after that `failed` says why we must hand over."""
         if self.phase not in STREAMING:
             return TickResult()
         self.bad_samples += 1
@@ -466,10 +460,7 @@ class FlightCore:
         if t_s - self.bad_since > hold_s + 1e-9:
             return TickResult(failed=f"bad state samples for {t_s - self.bad_since:.2f} s (limit {hold_s:g} s; "
                                      f"first: {self.bad_reason}; last: {reason})")
-        msg = self.last_message
-        if msg is not None:
-            restamp(msg, int(round(t_s * 1000)))
-        return TickResult(message=msg, setpoint=self.last_setpoint, held=True)
+        return TickResult(setpoint=self.last_setpoint, held=True)
 
     def enter(self, phase: str, t_s: float) -> None:
         self.phase, self.phase_t0 = phase, t_s
@@ -478,20 +469,12 @@ class FlightCore:
 
     def idle_setpoint(self, state: VehicleState) -> TickResult:
         """Level attitude at the current heading and zero thrust: the pre-stream / on-ground answer."""
-        w, x, y, z = state.quaternion.tolist()
-        q = euler_to_quat(0.0, 0.0, quat_to_euler_tuple(w, x, y, z)[2])
-        t_ms = int(round(state.t_s * 1000))
-        if self.ms.output == "torque":
-            msg = self.autopilot.torque_setpoint(t_ms, self.target, np.zeros(3), 0.0)
-            sp = (math.nan,) * 4 + (0.0,) + (math.nan,) * 3 + (0.0, 0.0, 0.0)
-        elif self.ms.output == "rates":
-            msg = self.autopilot.rates_setpoint(t_ms, self.target, np.zeros(3), 0.0)
-            sp = (math.nan,) * 4 + (0.0, 0.0, 0.0, 0.0) + (math.nan,) * 3
-        else:
-            q = tuple(q.tolist())
-            msg = self._attitude_message(t_ms, q, 0.0)
-            sp = q + (0.0,) + _NAN6
-        return TickResult(message=msg, setpoint=sp)
+        output = self._output
+        if output == "torque":
+            return TickResult(setpoint=Setpoint("torque", 0.0, torque_norm=(0.0, 0.0, 0.0)))
+        if output == "rates":
+            return TickResult(setpoint=Setpoint("rates", 0.0, rates_frd_rad_s=(0.0, 0.0, 0.0)))
+        return TickResult(setpoint=Setpoint("attitude", 0.0, q_ned_frd=_level_attitude(state)))
 
     GROUND_LEAD_M = 0.15           # reference this far below the vehicle, or ...
     GROUND_THRUST_HOVER = 0.6      # ... thrust below this fraction of hover (in the air it would fall), ...
@@ -510,7 +493,7 @@ class FlightCore:
                 self.ground_contact, self._contact_since = False, None
             return
         sp = self.last_setpoint
-        low_thrust = len(sp) > 4 and sp[4] < self.GROUND_THRUST_HOVER * self.hover_thrust
+        low_thrust = sp is not None and sp.thrust_norm < self.GROUND_THRUST_HOVER * self.hover_thrust
         if (lead > self.GROUND_LEAD_M or low_thrust) and vz < self.GROUND_VZ_M_S:
             if self._contact_since is None:
                 self._contact_since = t_s
@@ -519,22 +502,13 @@ class FlightCore:
         else:
             self._contact_since = None
 
-    def _attitude_message(self, t_ms: int, q: tuple, thrust: float):
-        """The attitude setpoint message: one object, refilled tick after tick (it is packed on send)."""
-        msg = self._att_msg
-        if msg is None:
-            msg = self._att_msg = self.autopilot.attitude_setpoint(t_ms, self.target, q, thrust)
-        else:
-            self.autopilot.refill_attitude_setpoint(msg, t_ms, q, thrust)
-        return msg
-
     def tick(self, state: VehicleState) -> TickResult:
-        """One state sample: phase transitions, the reference, the controller, the setpoint message. The safety
+        """One state sample: phase transitions, the reference, the controller, the setpoint. The safety
         limits are `limits(state, result)`: the runner asks after the setpoint went out (the tick's setpoint is
         sent either way; a breach then hands over)."""
         res = self._tick(state)
-        if res.message is not None:
-            self.last_message, self.last_setpoint = res.message, res.setpoint
+        if res.setpoint is not None:
+            self.last_setpoint = res.setpoint
         self.bad_since = None
         return res
 
@@ -622,31 +596,31 @@ class FlightCore:
             ref = plan.landing_reference(tau, state.position_ned_m.item(2)) \
                 if tau > plan.landing_s else self._reference(LAND, tau)
             self._update_ground_contact(t, state, ref)
-        res = TickResult(None, ref, None, (), None, done, False, None, ph)
+        res = TickResult(None, ref, None, None, done, False, None, ph)
         if ph == TAKEOFF and home_z - state.position_ned_m.item(2) < self.ms.takeoff.liftoff_height_m:
             # observer held at zero near the ground before lift-off (no ground-reaction learning); on the way down
             # it keeps its estimate (wind, hover-thrust error) and on the ground it lowers the thrust further
             self.controller.reset()
         out = self.controller.update(t, state, ref)
         res.out = out
-        t_ms = int(round(t * 1000))
         thrust = out.thrust_normalized
         output = self._output
         if self.ground_contact and ph == LAND:
             # on the ground: level attitude at the current heading (as PX4 zeroes the horizontal thrust on ground
             # contact), so a horizontal error never tips the vehicle over on its legs; the thrust keeps falling
-            w, x, y, z = state.quaternion.tolist()
-            out._attitude_sp = tuple(euler_to_quat(0.0, 0.0, quat_to_euler_tuple(w, x, y, z)[2]).tolist())
+            out._attitude_sp = _level_attitude(state)
         if output == "attitude":
-            q = out.attitude_sp_tuple            # the output's float tuple (no array round trip)
-            res.message = self._attitude_message(t_ms, q, thrust)
-            res.setpoint = (q[0], q[1], q[2], q[3], thrust) + _NAN6
+            res.setpoint = Setpoint("attitude", thrust, q_ned_frd=out.attitude_sp_tuple)
         elif output == "torque":
             tn = out.torque_frd_n_m / self._max_torque
-            res.message = self.autopilot.torque_setpoint(t_ms, self.target, tn, thrust)
-            res.setpoint = (math.nan,) * 4 + (thrust,) + (math.nan,) * 3 + tuple(float(v) for v in tn)
+            res.setpoint = Setpoint("torque", thrust, torque_norm=tuple(tn.tolist()))
         else:                                    # rates
             rates = attitude_to_rates(state.quaternion, out.attitude_sp, self._gain)
-            res.message = self.autopilot.rates_setpoint(t_ms, self.target, rates, thrust)
-            res.setpoint = (math.nan,) * 4 + (thrust,) + tuple(float(v) for v in rates) + (math.nan,) * 3
+            res.setpoint = Setpoint("rates", thrust, rates_frd_rad_s=tuple(rates.tolist()))
         return res
+
+
+def _level_attitude(state: VehicleState) -> tuple:
+    """Level at the current heading (w, x, y, z floats)."""
+    w, x, y, z = state.quaternion.tolist()
+    return tuple(euler_to_quat(0.0, 0.0, quat_to_euler_tuple(w, x, y, z)[2]).tolist())

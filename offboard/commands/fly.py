@@ -107,7 +107,7 @@ def live_line(emit: Callable[[str], None], json_lines: bool = False, period_s: f
         ls = runner.link.stats
         ref = res.reference.position_ned_m if res.reference is not None else None
         d_hat = res.out.d_hat_tuple if res.out is not None and runner.ms.law == "smc_do" else None
-        thrust = res.setpoint[4] if len(res.setpoint) > 4 else math.nan
+        thrust = res.setpoint.thrust_norm if res.setpoint is not None else math.nan
         emit(progress.line(now, snapshot(st.t_s, core.phase, core.t_track, st.position_ned_m, ref,
                                          core.plan.home_tuple, d_hat, thrust, runner.ticks,
                                          ls.rx_bad + ls.rx_foreign + ls.rx_rejected, runner.bad_samples,

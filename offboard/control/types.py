@@ -1,6 +1,8 @@
-"""Plain data passed between the pure parts: vehicle state, reference, controller output. NED world, FRD body."""
+"""Plain data passed between the pure parts: vehicle state, reference, controller output, the setpoint the flight
+sends. NED world, FRD body."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Optional
 
@@ -64,3 +66,23 @@ class ControlOutput:
     u_tuple = property(lambda self: tuple(self._u))
     d_hat_tuple = property(lambda self: tuple(self._d_hat))
     attitude_sp_tuple = property(lambda self: tuple(self._attitude_sp))
+
+
+_NAN3 = (math.nan,) * 3
+
+
+@dataclass(frozen=True, slots=True)
+class Setpoint:
+    """What the flight sends, wire-neutral (link/autopilots encodes it for the autopilot it flies): `kind`
+    "attitude" (q_ned_frd, [w, x, y, z] FRD -> NED), "rates" (rates_frd_rad_s) or "torque" (torque_norm, roll,
+    pitch, yaw torque over the vehicle's maximum, -1..1), each with PX4's collective thrust `thrust_norm`
+    (0..1, hover_thrust at m g)."""
+    kind: str
+    thrust_norm: float
+    q_ned_frd: tuple = (math.nan,) * 4
+    rates_frd_rad_s: tuple = _NAN3
+    torque_norm: tuple = _NAN3
+
+    def columns(self) -> tuple:
+        """The flight log's setpoint columns: q (4), thrust, rates (3), torque (3), NaN where not sent."""
+        return self.q_ned_frd + (self.thrust_norm,) + self.rates_frd_rad_s + self.torque_norm

@@ -1,4 +1,5 @@
-"""PX4 and ArduPilot Copter dialects: mode numbers, arming, entering OFFBOARD / GUIDED, setpoint encoding.
+"""PX4 and ArduPilot Copter dialects: mode numbers, arming, entering OFFBOARD / GUIDED, setpoint encoding
+(`SetpointEncoder`: the flight core's wire-neutral `Setpoint` -> the autopilot's message).
 
 PX4 (px4_custom_mode.h): HEARTBEAT.custom_mode = main << 16 | sub << 24; OFFBOARD is main mode 6, Hold is
 AUTO(4).LOITER(3), Land AUTO(4).LAND(6). DO_SET_MODE: param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = main,
@@ -17,11 +18,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..control.allocation import attitude_to_rates  # noqa: F401  (the 'rates' encoding; re-exported)
+from ..control.types import Setpoint
 
 # SET_ATTITUDE_TARGET type_mask bits (ATTITUDE_TARGET_TYPEMASK)
 IGNORE_BODY_RATES = 1 | 2 | 4
@@ -105,33 +104,6 @@ class Autopilot:
         """Controller thrust (PX4 convention, 0..1) -> the `thrust` field the autopilot expects."""
         return min(max(thrust_normalized, 0.0), 1.0)
 
-    # setpoint messages; time_boot_ms echoes the state sample the tick answers (the mock's lockstep contract)
-
-    def attitude_setpoint(self, time_boot_ms: int, target: tuple[int, int], q_sp: np.ndarray, thrust: float):
-        return mavlink.MAVLink_set_attitude_target_message(
-            time_boot_ms & 0xFFFFFFFF, target[0], target[1], IGNORE_BODY_RATES,
-            [float(q_sp[0]), float(q_sp[1]), float(q_sp[2]), float(q_sp[3])], 0.0, 0.0, 0.0,
-            self.thrust_to_wire(thrust))
-
-    def refill_attitude_setpoint(self, msg, time_boot_ms: int, q_sp, thrust: float) -> None:
-        """Put a new attitude and thrust into a message made by `attitude_setpoint` (saves building one)."""
-        msg.time_boot_ms = time_boot_ms & 0xFFFFFFFF
-        msg.q = [float(q_sp[0]), float(q_sp[1]), float(q_sp[2]), float(q_sp[3])]
-        msg.thrust = self.thrust_to_wire(thrust)
-
-    def rates_setpoint(self, time_boot_ms: int, target: tuple[int, int], rates_frd: np.ndarray, thrust: float):
-        return mavlink.MAVLink_set_attitude_target_message(
-            time_boot_ms & 0xFFFFFFFF, target[0], target[1], IGNORE_ATTITUDE, [1.0, 0.0, 0.0, 0.0],
-            float(rates_frd[0]), float(rates_frd[1]), float(rates_frd[2]), self.thrust_to_wire(thrust))
-
-    def torque_setpoint(self, time_boot_ms: int, target: tuple[int, int], torque_norm: np.ndarray, thrust: float):
-        """SET_ACTUATOR_CONTROL_TARGET group 0: roll, pitch, yaw torque (-1..1) and thrust (0..1). Mock only."""
-        controls = [float(np.clip(torque_norm[0], -1, 1)), float(np.clip(torque_norm[1], -1, 1)),
-                    float(np.clip(torque_norm[2], -1, 1)), self.thrust_to_wire(thrust), 0.0, 0.0, 0.0, 0.0]
-        return mavlink.MAVLink_set_actuator_control_target_message(
-            int(time_boot_ms) * 1000, 0, target[0], target[1], controls)
-
-
 class PX4(Autopilot):
     name = "px4"
     offboard_mode_name = "OFFBOARD"
@@ -197,12 +169,40 @@ def detect(heartbeat) -> Autopilot | None:
     return None
 
 
-def restamp(setpoint, time_boot_ms: int) -> None:
-    """Give a setpoint message built by `Autopilot.*_setpoint` a new sample time (it is packed again on send)."""
-    if setpoint.get_msgId() == mavlink.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET:
-        setpoint.time_usec = int(time_boot_ms) * 1000
-    else:
-        setpoint.time_boot_ms = int(time_boot_ms) & 0xFFFFFFFF
+class SetpointEncoder:
+    """A `Setpoint` -> the autopilot's message: SET_ATTITUDE_TARGET (attitude: type_mask 7, rates: 128) or
+    SET_ACTUATOR_CONTROL_TARGET group 0 (torque, the bundled mock only), the thrust in the autopilot's meaning
+    (`Autopilot.thrust_to_wire`), stamped with the time of the state sample it answers (the mock's lockstep
+    contract). One message object per kind is refilled tick after tick (the link packs it at once on send;
+    building a new one costs 1.9 us a tick against 0.3 us, bench/bench_flight_tick.py)."""
+
+    def __init__(self, autopilot: Autopilot, target: tuple[int, int]) -> None:
+        self.autopilot, self.target = autopilot, target
+        self._messages: dict[str, object] = {}
+
+    def encode(self, sp: Setpoint, time_boot_ms: int):
+        thrust = self.autopilot.thrust_to_wire(sp.thrust_norm)
+        kind = sp.kind
+        msg = self._messages.get(kind)
+        if kind == "torque":
+            controls = [min(max(float(v), -1.0), 1.0) for v in sp.torque_norm] + [thrust, 0.0, 0.0, 0.0, 0.0]
+            if msg is None:
+                msg = self._messages[kind] = mavlink.MAVLink_set_actuator_control_target_message(
+                    0, 0, self.target[0], self.target[1], controls)
+            msg.time_usec, msg.controls = int(time_boot_ms) * 1000, controls
+            return msg
+        if msg is None:
+            mask = IGNORE_BODY_RATES if kind == "attitude" else IGNORE_ATTITUDE
+            msg = self._messages[kind] = mavlink.MAVLink_set_attitude_target_message(
+                0, self.target[0], self.target[1], mask, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0)
+        msg.time_boot_ms = int(time_boot_ms) & 0xFFFFFFFF
+        if kind == "attitude":
+            w, x, y, z = sp.q_ned_frd
+            msg.q = [w, x, y, z]
+        else:
+            msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate = sp.rates_frd_rad_s
+        msg.thrust = thrust
+        return msg
 
 
 def hover_thrust_param(autopilot: Autopilot) -> str:
@@ -216,6 +216,7 @@ def takeoff_command(altitude_m: float) -> Command:
     return _cmd(mavlink.MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 0.0, float("nan"), 0.0, 0.0, float(altitude_m))
 
 
+LANDED_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
 LANDED_STATE_NAMES = {k: v.name.replace("MAV_LANDED_STATE_", "") for k, v in mavlink.enums["MAV_LANDED_STATE"].items()}
 
 

@@ -13,8 +13,9 @@ from offboard.flight_core import (LAND, PRESTREAM, TAKEOFF, TOUCHDOWN, TRACK, Fl
                                   StateCheck, check_limits, leg_speed)
 from offboard.flightlog import COLUMNS, NUMERIC_COLUMNS, FlightLog, read_log
 from offboard.frames import euler_to_quat
-from offboard.control.types import VehicleState
-from offboard.link.autopilots import PX4, ArduPilot, attitude_to_rates, detect, result_name
+from offboard.control.allocation import attitude_to_rates
+from offboard.control.types import Setpoint, VehicleState
+from offboard.link.autopilots import PX4, ArduPilot, SetpointEncoder, detect, result_name
 from offboard.link.transport import Endpoint, LinkError, MavlinkLink, parse_url
 from offboard.settings import SafetySettings, StateCheckSettings, load_mission
 
@@ -50,11 +51,19 @@ def test_px4_and_ardupilot_modes():
 
 
 def test_setpoint_encoding_echoes_sample_time():
-    px4 = PX4()
-    m = px4.attitude_setpoint(1234, (1, 1), np.array([1.0, 0, 0, 0]), 1.7)
+    enc = SetpointEncoder(PX4(), (1, 1))
+    m = enc.encode(Setpoint("attitude", 1.7, q_ned_frd=(1.0, 0.0, 0.0, 0.0)), 1234)
     assert m.time_boot_ms == 1234 and m.type_mask == 7 and m.thrust == 1.0    # clipped to 0..1
-    t = px4.torque_setpoint(1234, (1, 1), np.array([2.0, -0.5, 0.1]), 0.5)
+    assert list(m.q) == [1.0, 0.0, 0.0, 0.0] and m.get_type() == "SET_ATTITUDE_TARGET"
+    again = enc.encode(Setpoint("attitude", 0.4, q_ned_frd=(0.0, 1.0, 0.0, 0.0)), 1238)
+    assert again is m and (m.time_boot_ms, m.thrust, list(m.q)) == (1238, 0.4, [0.0, 1.0, 0.0, 0.0])  # refilled
+    r = enc.encode(Setpoint("rates", -0.2, rates_frd_rad_s=(0.1, -0.2, 0.3)), 1240)
+    assert r is not m and r.type_mask == 128 and (r.body_roll_rate, r.body_pitch_rate, r.body_yaw_rate) == \
+        pytest.approx((0.1, -0.2, 0.3)) and r.thrust == 0.0 and r.time_boot_ms == 1240
+    t = enc.encode(Setpoint("torque", 0.5, torque_norm=(2.0, -0.5, 0.1)), 1234)
     assert t.time_usec // 1000 == 1234 and t.controls[:4] == [1.0, -0.5, 0.1, 0.5]
+    assert t.get_type() == "SET_ACTUATOR_CONTROL_TARGET"
+    assert Setpoint("rates", 0.3, rates_frd_rad_s=(1.0, 2.0, 3.0)).columns()[4:8] == (0.3, 1.0, 2.0, 3.0)
 
 
 def test_attitude_to_rates():
@@ -110,7 +119,7 @@ def core():
     ctrl, traj, hover = prepare(mission)
     from offboard.flight_core import FlightPlan
     plan = FlightPlan(traj, mission.file.duration_s, mission.file.takeoff, mission.file.landing)
-    return FlightCore(mission, ctrl, plan, PX4(), (1, 1), hover)
+    return FlightCore(mission, ctrl, plan, hover)
 
 
 def test_plan_takeoff_is_smooth_from_home_to_start(core):
@@ -131,7 +140,7 @@ def test_plan_takeoff_is_smooth_from_home_to_start(core):
 def test_core_phases_follow_autopilot_time(core):
     core.enter(PRESTREAM, 0.0)
     res = core.tick(_state([0, 0, 0]))
-    assert res.message.thrust == 0.0 and res.out is None                   # idle pre-stream answer
+    assert res.setpoint.thrust_norm == 0.0 and res.out is None                   # idle pre-stream answer
     core.plan.start_takeoff(np.zeros(3), 0.0)
     core.enter(TAKEOFF, 1.0)
     assert core.tick(_state([0, 0, 0], t=1.01)).out is not None
@@ -145,7 +154,7 @@ def test_core_phases_follow_autopilot_time(core):
     # on the ground (the autopilot's land detector) -> touchdown, idle thrust
     core.landed_state = mav.MAV_LANDED_STATE_ON_GROUND
     res = core.tick(_state([2.5, 0, 0], t=t_track + core.ms.duration_s + 1.0))
-    assert res.phase_done == LAND and core.phase == TOUCHDOWN and res.message.thrust == 0.0
+    assert res.phase_done == LAND and core.phase == TOUCHDOWN and res.setpoint.thrust_norm == 0.0
 
 
 def _to_landing(core, z_end=-1.0):
@@ -163,10 +172,10 @@ def test_landing_never_touches_down_from_our_height_estimate(core):
     core.landed_state = mav.MAV_LANDED_STATE_IN_AIR
     for k in range(1, 300):
         res = core.tick(_state([2.5, 0, 0.05], t=t0 + 0.02 * k))
-        assert core.phase == LAND and res.message.thrust > 0.0
+        assert core.phase == LAND and res.setpoint.thrust_norm > 0.0
     core.landed_state = mav.MAV_LANDED_STATE_ON_GROUND
     res = core.tick(_state([2.5, 0, 0.05], t=t0 + 7.0))
-    assert core.phase == TOUCHDOWN and res.message.thrust == 0.0 and res.phase_done == LAND
+    assert core.phase == TOUCHDOWN and res.setpoint.thrust_norm == 0.0 and res.phase_done == LAND
 
 
 def test_final_descent_runs_at_the_set_speed_at_most_max_lead_below(core):
@@ -192,9 +201,9 @@ def test_ground_contact_levels_the_attitude(core):
     thrusts = []
     for k in range(1, 400):                  # the vehicle sits at 0.5 m to the side of the reference, on ground
         res = core.tick(_state([2.5, 0.5, 0.0], t=t0 + 0.01 * k))
-        thrusts.append(res.message.thrust)
+        thrusts.append(res.setpoint.thrust_norm)
     assert core.ground_contact
-    w, x, y, z = res.message.q
+    w, x, y, z = res.setpoint.q_ned_frd
     assert abs(x) < 1e-9 and abs(y) < 1e-9
     assert thrusts[-1] < 0.5 * thrusts[0]
     core.tick(_state([2.5, 0.5, 0.1], v=(0, 0, 0.5), t=t0 + 4.01))             # it was not the ground
@@ -207,8 +216,7 @@ def test_ground_contact_from_low_thrust_with_a_wrong_height_estimate(core):
     t0 = _to_landing(core, z_end=-0.9)
     core.landed_state = mav.MAV_LANDED_STATE_IN_AIR
     core.tick(_state([2.5, 0.0, -0.9], t=t0 + 0.01))
-    core.last_setpoint = core.last_setpoint[:4] + (0.3 * core.hover_thrust,) + core.last_setpoint[5:]
-    core.last_message = None
+    core.last_setpoint = Setpoint("attitude", 0.3 * core.hover_thrust, core.last_setpoint.q_ned_frd)
     for k in range(2, 30):
         core._update_ground_contact(t0 + 0.01 * k, _state([2.5, 0.0, -0.9], t=t0 + 0.01 * k),
                                     core.plan.landing_reference(0.01 * k))
@@ -376,14 +384,15 @@ def test_core_holds_the_last_setpoint_then_fails(core):
     core.plan.start_takeoff(np.zeros(3), 0.0)
     core.enter(TAKEOFF, 0.0)
     good = core.tick(_state([0, 0, -0.5], t=1.0))
-    q = list(good.message.q)
+    enc = SetpointEncoder(PX4(), (1, 1))
+    q = list(enc.encode(good.setpoint, 1000).q)
     for t in (1.01, 1.1, 1.3):
         res = core.hold(t, "position jump")
-        assert res.held and res.failed is None
-        assert res.message is good.message and res.message.time_boot_ms == round(t * 1000)
-        assert list(res.message.q) == q
+        assert res.held and res.failed is None and res.setpoint is good.setpoint
+        msg = enc.encode(res.setpoint, round(t * 1000))              # the stream stamps it with the bad sample's time
+        assert msg.time_boot_ms == round(t * 1000) and list(msg.q) == q
     res = core.hold(1.32, "position jump")
-    assert res.failed is not None and "0.31 s" in res.failed and res.message is None
+    assert res.failed is not None and "0.31 s" in res.failed and res.setpoint is None
     # a good sample ends the bad run
     core.tick(_state([0, 0, -0.5], t=1.33))
     assert core.bad_since is None and core.hold(1.34, "x").failed is None
