@@ -83,6 +83,19 @@ import collections
 import math
 
 
+class SimClock:
+    """The mock's simulated time now, in whole microseconds since boot; advanced by the endpoint (server.py) and
+    read by whatever stamps messages (intake.py, streams.py)."""
+    __slots__ = ("t_us",)
+
+    def __init__(self, t_us: int = 0) -> None:
+        self.t_us = t_us
+
+    @property
+    def t_s(self) -> float:
+        return self.t_us * 1e-6
+
+
 class RealTimePacer:
     """Maps wall-clock seconds to the simulated time the physics should have reached."""
 

@@ -1,6 +1,7 @@
 """What the mock autopilot does with what it receives: parsing and counting of datagrams, dispatch of messages
-(commands, modes, setpoints with validation, parameters, TIMESYNC), signing rejections. Used by server.py, which
-owns the socket, the faults and time (received datagrams come here after the rx faults).
+(commands, modes, setpoints with validation, parameters, TIMESYNC), signing rejections. server.py, which owns
+the socket, the faults and time, hands it the datagrams that pass the rx faults; it answers, reads the clock and
+releases the lockstep gate through the server's `Endpoint` (endpoint.py) and never sees the server itself.
 
 Setpoints (accepted in OFFBOARD for PX4, GUIDED / GUIDED_NOGPS for ArduPilot):
   SET_ATTITUDE_TARGET as PX4 reads type_mask: bit 7 (128) clear -> attitude q + thrust (yaw-rate feed-forward
@@ -32,8 +33,7 @@ from __future__ import annotations
 import math
 import struct
 import sys
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable
+from typing import Callable
 
 from pymavlink.dialects.v20 import common as mav
 
@@ -42,10 +42,9 @@ from offboard.mavsign import is_signing_rejection
 
 from .commander import Setpoint
 from .personality import Mode
-from .streams import MSG_LPN
-
-if TYPE_CHECKING:
-    from .server import MockAutopilot
+from .endpoint import Endpoint
+from .stats import PeerStats, Stats
+from .streams import MSG_LPN, Streams
 
 ANSWER_IDS = (mav.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
               mav.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET)
@@ -57,35 +56,30 @@ _SAT_T, _SAT_SYS, _SAT_COMP, _SAT_MASK, _SAT_Q, _SAT_RATES, _SAT_THRUST = (wire_
     "time_boot_ms", "target_system", "target_component", "type_mask", "q", "body_roll_rate", "thrust"))
 
 
-@dataclass
-class PeerStats:
-    rx_ok: int = 0
-    rx_bad: int = 0
-    setpoints: int = 0
-    setpoints_rejected: int = 0
-    signing_rejected: int = 0
-    sysid: int | None = None
-
-
 class Intake:
     """Message intake of one mock: its parser, the handler table and the signing-rejection announcer.
 
-    Counts into the server's stats; reads its simulated time, gate, home and destinations; answers through its
-    _send / statustext and the Streams packers."""
+    Counts into `stats`; reads simulated time, the lockstep gate, home and identity from the endpoint; answers
+    through ep.send / ep.statustext and the Streams packers. parser: a pymavlink MAVLink object of the
+    endpoint dialect (robust_parsing, signing configured if any); codec: the lean codec (offboard/mavcodec.py),
+    None with signing (pymavlink then checks every packet)."""
 
-    def __init__(self, server: "MockAutopilot", parser) -> None:
-        self._srv = server
+    def __init__(self, ep: Endpoint, streams: Streams, parser, codec, stats: Stats, signing=None) -> None:
+        self._ep = ep
+        self._clock = ep.clock
         self._parser = parser
-        self._codec = server._codec              # None with signing (pymavlink checks every packet then)
-        self._wire_values = wire_values_for(server._dialect)
-        self._mav = server._mav
-        self._send = server._send
-        self._streams = server.streams
-        self.stats = server.stats
-        self.signing = server.signing
-        self.options = server.options
-        self.commander = server.commander
-        self.personality = server.personality
+        self._codec = codec
+        self._msg_classes = ep.dialect.mavlink_map
+        self._wire_values = wire_values_for(ep.dialect)
+        self._mav = ep.mav
+        self._send = ep.send
+        self._add_peer = ep.add_peer
+        self._known_peers: set = set()
+        self._streams = streams
+        self.stats = stats
+        self.signing = signing
+        self.commander = ep.commander
+        self.personality = ep.personality
         self._reject_announce_us = -REJECT_ANNOUNCE_US
         self._reject_suppressed = 0
         self._handlers = {
@@ -150,14 +144,15 @@ class Intake:
                 continue
             peer.rx_ok += 1
             stats.rx_ok += 1
-            if addr not in self._srv._dests:
-                self._srv._dests.append(addr)
+            if addr not in self._known_peers:
+                self._known_peers.add(addr)
+                self._add_peer(addr)
             if h is not None:
                 try:
                     h(arg, peer)
                 except Exception as exc:         # a handler bug must not kill the endpoint
                     stats.rx_bad += 1
-                    print(f"mock-autopilot: error handling {self._srv._msg_classes[msg_id].msgname}: {exc!r}",
+                    print(f"mock-autopilot: error handling {self._msg_classes[msg_id].msgname}: {exc!r}",
                           file=sys.stderr)
         if bad:
             peer.rx_bad += bad
@@ -172,39 +167,40 @@ class Intake:
         if unknown:
             stats.rx_unknown += unknown
         if self.commander.outbox:
-            self._srv._flush_outbox()
+            self._ep.flush_texts()
 
     def _on_signing_rejection(self, peer: PeerStats, addr) -> None:
         """Count it; STATUSTEXT at most once per second of mock time (with the number suppressed since)."""
         r = self.signing.take_rejection()
         peer.signing_rejected += 1
-        if self._srv.t_us - self._reject_announce_us < REJECT_ANNOUNCE_US:
+        t_us = self._clock.t_us
+        if t_us - self._reject_announce_us < REJECT_ANNOUNCE_US:
             self._reject_suppressed += 1
             return
-        self._reject_announce_us = self._srv.t_us
+        self._reject_announce_us = t_us
         what = f"{r.reason} {r.msg_name}" if r is not None else "packet"
         host, port = addr[0], addr[1]
         text = f"Rejected {what} from {host}:{port}"
         if self._reject_suppressed:
             text += f" (+{self._reject_suppressed} since)"
             self._reject_suppressed = 0
-        self._srv.statustext(4, text)
-        if self.options.announce:
+        self._ep.statustext(4, text)
+        if self._ep.announce:
             print(f"mock-autopilot: {text}", flush=True)
 
     def _for_us(self, target_system: int, target_component: int | None = None) -> bool:
-        o = self.options
-        if target_system not in (0, o.sysid):
+        ep = self._ep
+        if target_system not in (0, ep.sysid):
             self.stats.ignored_other_system += 1
             return False
-        return target_component is None or target_component in (0, o.compid)
+        return target_component is None or target_component in (0, ep.compid)
 
     def _on_heartbeat(self, m, peer: PeerStats) -> None:
         peer.sysid = m.get_srcSystem()
 
     def _on_timesync(self, m, peer: PeerStats) -> None:
         if m.tc1 == 0:
-            self._send(self._mav.timesync_encode(self._srv.t_us * 1000, m.ts1))
+            self._send(self._mav.timesync_encode(self._clock.t_us * 1000, m.ts1))
 
     # commands
 
@@ -231,7 +227,7 @@ class Intake:
 
     def _execute(self, command: int, p: tuple) -> tuple[int, Callable | None]:
         c = self.commander
-        t = self._srv.t_s
+        t = self._clock.t_s
         if command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
             if p[0] >= 0.5:
                 return c.arm(t, p[1])[0], None
@@ -240,7 +236,7 @@ class Intake:
             mode = self.personality.decode_mode(p[0], p[1], p[2])
             return c.set_mode(t, mode)[0], None
         if command == mav.MAV_CMD_NAV_TAKEOFF:
-            return c.takeoff(t, p[6], self._srv.home[2])[0], None
+            return c.takeoff(t, p[6], self._ep.home[2])[0], None
         if command == mav.MAV_CMD_NAV_LAND:
             return c.land(t)[0], None
         if command == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -250,7 +246,7 @@ class Intake:
         if command == mav.MAV_CMD_NAV_GUIDED_ENABLE and self.personality.name == "px4":
             return c.set_mode(t, Mode.OFFBOARD if p[0] > 0.5 else Mode.HOLD)[0], None
         if command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._srv.set_message_interval(int(p[0]), p[1]), None
+            return self._streams.set_interval(int(p[0]), p[1]), None
         if command == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
             msg_id = int(p[0])
             if msg_id not in self._streams.table:
@@ -279,7 +275,7 @@ class Intake:
         if not self._for_us(m.target_system):
             return
         main, sub = self.personality.split_custom_mode(m.custom_mode)
-        result, _ = self.commander.set_mode(self._srv.t_s, self.personality.decode_mode(m.base_mode, main, sub))
+        result, _ = self.commander.set_mode(self._clock.t_s, self.personality.decode_mode(m.base_mode, main, sub))
         command = mav.MAV_CMD_DO_SET_MODE if self.personality.name == "px4" else mav.MAVLINK_MSG_ID_SET_MODE
         self._send(self._mav.command_ack_encode(command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()))
 
@@ -296,11 +292,11 @@ class Intake:
         peer.setpoints += 1
         if sp is None:
             self._reject(peer, reason or "invalid")
-        elif not self.commander.setpoint(self._srv.t_s, sp):
+        elif not self.commander.setpoint(self._clock.t_s, sp):
             self._reject(peer, "not accepted in this mode")
-        gate = self._srv.gate
+        gate = self._ep.gate
         if gate is not None and gate.answer(t_ms):
-            self._srv._answered()
+            self._ep.answered()
 
     def _on_set_attitude_target(self, m, peer: PeerStats) -> None:
         """Read by pymavlink (signed link, MAVLink 1): as its wire-order values."""
@@ -359,11 +355,11 @@ class Intake:
         name = _param_name(m.param_id)
         prm = table.get(name)
         if prm is None:
-            self._srv.statustext(4, f"unknown parameter {name}")
+            self._ep.statustext(4, f"unknown parameter {name}")
             return
         value = table.decode(prm, m.param_value, m.param_type)
         if value is None:
-            self._srv.statustext(4, f"{name}: value out of range [{prm.min:g}, {prm.max:g}]")
+            self._ep.statustext(4, f"{name}: value out of range [{prm.min:g}, {prm.max:g}]")
         else:
             table.set(name, value)
         self._send_param(prm)
@@ -384,7 +380,7 @@ class Intake:
             return
         result = mav.MAV_MISSION_ACCEPTED if m.count == 0 else mav.MAV_MISSION_UNSUPPORTED
         if m.count:
-            self._srv.statustext(4, "mock: missions, geofences and rally points are not stored")
+            self._ep.statustext(4, "mock: missions, geofences and rally points are not stored")
         self._send(self._mav.mission_ack_encode(m.get_srcSystem(), m.get_srcComponent(), result,
                                                 getattr(m, "mission_type", 0)))
 

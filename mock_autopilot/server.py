@@ -1,7 +1,8 @@
 """The mock autopilot's MAVLink endpoint over UDP (asyncio DatagramProtocol + pymavlink parse/pack): sockets,
 the simulation loop (real time or lockstep), fault-injection glue and the public API. What it sends is in
 streams.py (stream table, telemetry packing), what it does with what it receives in intake.py (commands,
-setpoints, parameters, malformed-datagram counting, signing rejections).
+setpoints, parameters, malformed-datagram counting, signing rejections); both see only the `Endpoint` it builds
+(endpoint.py: clock, send, texts, lockstep gate, vehicle and commander), so neither imports this module.
 
 Wire behaviour (PX4 SITL unless `autopilot="ardupilot"`): system id 1, component id 1; binds UDP 14580 and
 sends everything to the remote address (default 127.0.0.1:14540) and to every peer that has sent it a valid
@@ -33,7 +34,7 @@ import math
 import socket
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mav_ap
@@ -41,15 +42,16 @@ from pymavlink.dialects.v20 import common as mav
 
 from offboard.mavcodec import codec_for
 from offboard.link.transport import tune_datagram_transport
-from offboard.mavsign import Signing, SigningStats
+from offboard.mavsign import Signing
 from offboard.paths import bundled_config
 
-from .clock import LockstepGate, RealTimePacer
+from .clock import LockstepGate, RealTimePacer, SimClock
 from .commander import TICK_S, Commander
 from .faults import FaultSettings, FaultyLink
-from .intake import (Intake, PeerStats, _peek_answer_ms, _peek_msgid, decode_actuator_control,
-                     decode_attitude_target, decode_position_target)
+from .intake import Intake, _peek_answer_ms, _peek_msgid
 from .personality import personality
+from .endpoint import Endpoint
+from .stats import Stats
 from .streams import MSG_LPN, Streams
 
 DEFAULT_VEHICLE = bundled_config("vehicles/x500.yaml")     # ./configs, the checkout, or the installed share
@@ -91,48 +93,6 @@ class MockOptions:
     faults: FaultSettings | None = None             # link fault injection (None = perfect link)
 
 
-
-
-@dataclass
-class Stats:
-    """Intake and output counters (read them from MockAutopilot.stats)."""
-    rx_ok: int = 0
-    rx_bad: int = 0
-    rx_datagrams: int = 0
-    tx: int = 0                                      # messages sent
-    tx_datagrams: int = 0                            # datagrams they went out in (lockstep: several per datagram)
-    setpoints: int = 0
-    setpoints_rejected: int = 0
-    reject_reasons: dict = field(default_factory=dict)
-    ignored_other_system: int = 0
-    commands: dict = field(default_factory=dict)     # (command id, MAV_RESULT) -> count
-    peers: dict = field(default_factory=dict)        # (host, port) -> PeerStats
-    rx_unknown: int = 0                              # messages with an unknown id (not handled)
-    rx_parsed: int = 0                               # datagrams handed to the parser (after rx faults)
-    dgram_ok: int = 0                                # ... every message in it valid
-    dgram_bad: int = 0                               # ... some bytes malformed (bad prefix/length/CRC, truncated)
-    dgram_unknown: int = 0                           # ... well-formed, but an unknown message id
-    dgram_rejected: int = 0                          # ... a message refused by signing
-    signing: SigningStats | None = None              # signing counters (None: signing off)
-    faults: dict = field(default_factory=dict)       # "rx" / "tx" -> FaultCounts (empty: no faults)
-    lockstep_skipped: int = 0                        # delivered samples nobody answered (faults, see clock.py)
-    lockstep_not_expected: int = 0                   # samples dropped / stale on the way out: no answer awaited
-
-    def summary(self) -> str:
-        out = (f"rx ok {self.rx_ok}, rx bad {self.rx_bad}, setpoints {self.setpoints} "
-               f"(rejected {self.setpoints_rejected}), tx {self.tx} in {self.tx_datagrams} datagrams, "
-               f"peers {len(self.peers)}")
-        out += (f"; datagrams {self.rx_datagrams} (ok {self.dgram_ok}, bad {self.dgram_bad}, unknown id "
-                f"{self.dgram_unknown}, signing-rejected {self.dgram_rejected})")
-        if self.signing is not None:
-            out += "; " + self.signing.summary()
-        for d in ("rx", "tx"):
-            c = self.faults.get(d)
-            if c is not None:
-                out += f"; faults {d}: {c.summary()}"
-        if self.faults:
-            out += f"; lockstep skipped {self.lockstep_skipped}, not awaited {self.lockstep_not_expected}"
-        return out
 
 
 class _Protocol(asyncio.DatagramProtocol):
@@ -214,9 +174,8 @@ class MockAutopilot:
         self._dt_us = int(round(o.physics_dt_s * 1e6))
         if self._dt_us <= 0 or self._dt_us > 10000:
             raise ValueError(f"physics_dt_s: {o.physics_dt_s!r} must be in (0, 0.01] s")
-        self.t_us = 0
+        self.clock = SimClock()                      # simulated time (t_us), read by the intake and the streams
         self._next_tick_us = 0
-        self.streams = Streams(self, self._dt_us)     # stream table + telemetry packing (streams.py)
         self._sample_sent = False
         self._packetise = bool(o.lockstep)           # lockstep: what a step run emits goes out as one datagram
         self._batch: list | None = None              # (packed frame, message id, sample_ms) waiting for _flush_tx
@@ -240,13 +199,30 @@ class MockAutopilot:
         self.pacer = RealTimePacer(o.speed)
         self._param_queue: list = []
         self.home = (o.home_lat_deg, o.home_lon_deg, o.home_alt_m)
-        self.intake = Intake(self, self._parser)      # parsing + handlers of received messages (intake.py)
+        self.endpoint = Endpoint(
+            clock=self.clock, dialect=dialect, mav=self._mav, send=self._send, send_fields=self._send_fields,
+            statustext=self.statustext, flush_texts=self._flush_outbox, add_peer=self.add_remote, plant=self.plant,
+            commander=self.commander, personality=self.personality, home=self.home, sysid=o.sysid, compid=o.compid,
+            seed=self.seed, announce=o.announce, gate=self.gate, answered=self._answered,
+            open_batch=self._open_batch, close_batch=self._close_batch,
+            sample_closed=self._sample_closed)           # all the intake and the streams see of us (endpoint.py)
+        self.streams = Streams(self.endpoint, self._dt_us)    # stream table + telemetry packing (streams.py)
+        self.intake = Intake(self.endpoint, self.streams, self._parser, self._codec, self.stats, self.signing)
 
     # --- lifecycle ------------------------------------------------------------------------------------------
 
     @property
+    def t_us(self) -> int:
+        """Simulated time now, us since boot."""
+        return self.clock.t_us
+
+    @t_us.setter
+    def t_us(self, value: int) -> None:
+        self.clock.t_us = value
+
+    @property
     def t_s(self) -> float:
-        return self.t_us * 1e-6
+        return self.clock.t_us * 1e-6
 
     @property
     def address(self) -> tuple[str, int]:
@@ -445,10 +421,11 @@ class MockAutopilot:
         plant_steps = self.plant.steps
         streams = self.streams
         commander = self.commander
+        clock = self.clock
         dt = self._dt_us
         last = (1 << 62) if target_us is None else target_us - dt      # the last t_us a step may start from
         self._sample_emitted = False
-        t = self.t_us
+        t = clock.t_us
         while t <= last:
             # nothing happens between events (a release, a commander tick, a stream due): step to the next one
             # in one call (n steps, at least one, not past `last`)
@@ -456,7 +433,7 @@ class MockAutopilot:
             n = min(max(1, -((t - nxt) // dt)), (last - t) // dt + 1)
             plant_steps(n)
             t += n * dt
-            self.t_us = t
+            clock.t_us = t
             acted = False                         # a sample can only go out through the releases or the streams
             if t >= self._next_release_us:
                 self._release_due()               # delayed datagrams first: a setpoint due now acts now
@@ -781,5 +758,4 @@ async def run(options: MockOptions, stop: asyncio.Event | None = None) -> Stats:
     return mock.stats
 
 
-__all__ = ["MockAutopilot", "MockOptions", "Stats", "PeerStats", "run", "decode_attitude_target",
-           "decode_position_target", "decode_actuator_control"]
+__all__ = ["MockAutopilot", "MockOptions", "run"]

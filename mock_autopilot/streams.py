@@ -1,5 +1,6 @@
 """What the mock autopilot sends: the telemetry stream table and the packing of each message from the plant and
-commander state (all timestamps SIMULATED time, see clock.py). Used by server.py, which owns the socket and time.
+commander state (all timestamps SIMULATED time, see clock.py). server.py, which owns the socket and time, runs
+it; it sends and reads the clock, gate and vehicle through the server's `Endpoint` (endpoint.py).
 
 Streams (PX4 mavlink_main.cpp MAVLINK_MODE_ONBOARD rates; change them with MAV_CMD_SET_MESSAGE_INTERVAL):
   HEARTBEAT 1 Hz, ATTITUDE 100 Hz, ATTITUDE_QUATERNION 50 Hz, LOCAL_POSITION_NED 30 Hz, ODOMETRY 30 Hz,
@@ -24,15 +25,13 @@ torque + rotational damping); time_usec = simulated time.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Callable
+from typing import Callable
 
 from pymavlink.dialects.v20 import common as mav
 
 from .estimator import Estimator, is_modelled
 from .dynamics import X_POS_NED_M as _P, X_QUAT as _Q, X_RATES_FRD_RAD_S as _W, X_VEL_NED_M_S as _V
-
-if TYPE_CHECKING:
-    from .server import MockAutopilot
+from .endpoint import Endpoint
 
 EARTH_RADIUS_M = 6378137.0
 
@@ -78,17 +77,19 @@ def _i16(v: float) -> int:
 class Streams:
     """The stream table (msg id -> [interval_us (0 = off), next_due_us]) and the message packers of one mock.
 
-    Reads the server's simulated time (t_us), home, gate and options; packs with its MAVLink object and sends
-    through its _send (tx faults, lockstep sample release)."""
+    Reads simulated time, home, identity and the lockstep gate from the endpoint; packs with its MAVLink object and
+    sends through ep.send / ep.send_fields (the endpoint's tx faults and lockstep sample release)."""
 
-    def __init__(self, server: "MockAutopilot", dt_us: int) -> None:
-        self._srv = server
-        self._mav = server._mav
-        self._send = server._send
-        self._send_fields = server._send_fields
-        self.plant = server.plant
-        self.commander = server.commander
-        self.personality = server.personality
+    def __init__(self, ep: Endpoint, dt_us: int) -> None:
+        self._ep = ep
+        self._clock = ep.clock
+        self._lockstep = ep.gate is not None
+        self._mav = ep.mav
+        self._send = ep.send
+        self._send_fields = ep.send_fields
+        self.plant = ep.plant
+        self.commander = ep.commander
+        self.personality = ep.personality
         self.dt_us = dt_us
         self.table: dict[int, list] = {}
         self.emitters: dict[int, Callable[[], None]] = {}
@@ -100,9 +101,9 @@ class Streams:
         self.sample_msgs: dict[int, tuple] = {}      # t_ms -> ((msg id, fields), ...) of a sample, for re-sending
         self._snap: list | None = None               # plant state read once per run (see _state)
         self._in_run = False
-        self._cos_lat = math.cos(math.radians(server.options.home_lat_deg))
+        self._cos_lat = math.cos(math.radians(ep.home[0]))
         est = self.plant.vehicle.estimator
-        self.estimator = Estimator(est, server.seed) if is_modelled(est) else None
+        self.estimator = Estimator(est, ep.seed) if is_modelled(est) else None
         self._active: list = []
         self._activate()
 
@@ -116,7 +117,7 @@ class Streams:
                 s = self.plant.dynamics.x.tolist()
             else:
                 truth = self.plant.dynamics.x
-                est.advance(self._srv.t_us * 1e-6, truth)
+                est.advance(self._clock.t_us * 1e-6, truth)
                 self.plant.set_attitude_error(est.attitude_error_quat)   # the loops fly on the estimate too
                 s = est.estimate(truth).tolist()
             if self._in_run:
@@ -135,7 +136,7 @@ class Streams:
             self._snap = None
 
     def _run(self) -> None:
-        t = self._srv.t_us
+        t = self._clock.t_us
         lpn = self.table[MSG_LPN]
         nxt = 1 << 62
         if lpn[0] > 0:
@@ -143,7 +144,7 @@ class Streams:
                 due = lpn[1]
                 lpn[1] = due + lpn[0] if due + lpn[0] > t else t + lpn[0]
                 self.emit_sample()
-                self._srv._sample_closed()
+                self._ep.sample_closed()
             nxt = lpn[1]
         for st, emit in self._active:
             due = st[1]
@@ -166,7 +167,7 @@ class Streams:
         """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, > 0 interval in us. Returns MAV_RESULT."""
         if msg_id not in self.table:
             return mav.MAV_RESULT_DENIED if msg_id not in mav.mavlink_map else mav.MAV_RESULT_UNSUPPORTED
-        if msg_id == MSG_LPN and self._srv.gate is not None and interval_us < 0:
+        if msg_id == MSG_LPN and self._lockstep and interval_us < 0:
             return mav.MAV_RESULT_DENIED          # lockstep needs the sample stream
         if not math.isfinite(interval_us):
             return mav.MAV_RESULT_DENIED
@@ -177,7 +178,7 @@ class Streams:
             st[0] = self.default_interval[msg_id]
         else:
             st[0] = round_interval(interval_us, self.dt_us)
-        st[1] = self._srv.t_us + st[0]
+        st[1] = self._clock.t_us + st[0]
         if st[0] > 0:
             self.next_due_us = min(self.next_due_us, st[1])
         self._activate()
@@ -200,12 +201,12 @@ class Streams:
         roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
         pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
         yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        self._send_fields(MSG_ATT, (self._srv.t_us // 1000, roll, pitch, yaw, p, q, r))
+        self._send_fields(MSG_ATT, (self._clock.t_us // 1000, roll, pitch, yaw, p, q, r))
 
     def emit_attitude_quaternion(self) -> tuple:
         """Sends ATTITUDE_QUATERNION; returns (msg id, its fields) for a re-send."""
         s = self._state()
-        fields = (self._srv.t_us // 1000, s[_Q], s[_Q + 1], s[_Q + 2], s[_Q + 3], s[_W], s[_W + 1], s[_W + 2],
+        fields = (self._clock.t_us // 1000, s[_Q], s[_Q + 1], s[_Q + 2], s[_Q + 3], s[_W], s[_W + 1], s[_W + 2],
                   _ZERO4)
         self._send_fields(MSG_AQ, fields)
         return MSG_AQ, fields
@@ -216,15 +217,15 @@ class Streams:
 
     def emit_sample(self, resend: bool = False) -> None:
         """The STATE SAMPLE (clock.py 1.), in one datagram in lockstep; resend: again, not awaited."""
-        srv = self._srv
-        opened = srv._open_batch()
+        ep = self._ep
+        opened = ep.open_batch()
         try:
             self._emit_sample(resend)
         finally:
-            srv._close_batch(opened)
+            ep.close_batch(opened)
 
     def _emit_sample(self, resend: bool) -> None:
-        t = self._srv.t_us
+        t = self._clock.t_us
         st = self.table
         aq = self.emit_attitude_quaternion()
         od = st[MSG_ODOM]
@@ -239,7 +240,7 @@ class Streams:
         if resend:
             self._send_fields(MSG_LPN, lpn)
             return
-        if self._srv.gate is not None:
+        if self._lockstep:
             sm = self.sample_msgs
             sm[t_ms] = (aq, (MSG_LPN, lpn)) if odom is None else (aq, odom, (MSG_LPN, lpn))
             if len(sm) > 256:
@@ -263,7 +264,7 @@ class Streams:
         vbx = r00 * vn + r10 * ve + r20 * vd
         vby = r01 * vn + r11 * ve + r21 * vd
         vbz = r02 * vn + r12 * ve + r22 * vd
-        fields = (self._srv.t_us, mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_FRD, px, py, pz, (w, x, y, z),
+        fields = (self._clock.t_us, mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_FRD, px, py, pz, (w, x, y, z),
                   vbx, vby, vbz, p, q, r, _NAN21, _NAN21,
                   0 if self.estimator is None else self.estimator.reset_counter, mav.MAV_ESTIMATOR_TYPE_NAIVE, 100)
         self._send_fields(MSG_ODOM, fields)
@@ -271,7 +272,7 @@ class Streams:
 
     def _latlon(self) -> tuple[int, int, float]:
         px, py, pz = self._state()[_P:_P + 3]
-        lat0, lon0, alt0 = self._srv.home
+        lat0, lon0, alt0 = self._ep.home
         lat = lat0 + math.degrees(px / EARTH_RADIUS_M)
         lon = lon0 + math.degrees(py / (EARTH_RADIUS_M * self._cos_lat))
         return int(round(lat * 1e7)), int(round(lon * 1e7)), alt0 - pz
@@ -283,13 +284,13 @@ class Streams:
         w, x, y, z = s[_Q:_Q + 4]
         hdg = math.degrees(math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))) % 360.0
         rel = -s[_P + 2]
-        self._send_fields(MSG_GPI, (self._srv.t_us // 1000, lat, lon, int(round(alt * 1000)), int(round(rel * 1000)),
+        self._send_fields(MSG_GPI, (self._clock.t_us // 1000, lat, lon, int(round(alt * 1000)), int(round(rel * 1000)),
                                     _i16(vn * 100), _i16(ve * 100), _i16(vd * 100), int(hdg * 100) % 36000))
 
     def emit_altitude(self) -> None:
         rel = -self._state()[_P + 2]
-        amsl = self._srv.home[2] + rel
-        self._send_fields(mav.MAVLINK_MSG_ID_ALTITUDE, (self._srv.t_us, amsl, amsl, rel, rel, math.nan, rel))
+        amsl = self._ep.home[2] + rel
+        self._send_fields(mav.MAVLINK_MSG_ID_ALTITUDE, (self._clock.t_us, amsl, amsl, rel, rel, math.nan, rel))
 
     def emit_extended_sys_state(self) -> None:
         self._send_fields(mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, (mav.MAV_VTOL_STATE_MC, self.commander.landed_state))
@@ -304,10 +305,10 @@ class Streams:
             0, 0, 0, 0, 0, 0, 0, 0, 0))                    # the last three: the MAVLink 2 extension fields
 
     def emit_home_position(self) -> None:
-        lat0, lon0, alt0 = self._srv.home
+        lat0, lon0, alt0 = self._ep.home
         self._send(self._mav.home_position_encode(int(round(lat0 * 1e7)), int(round(lon0 * 1e7)),
                                                   int(round(alt0 * 1000)), 0.0, 0.0, 0.0, (1.0, 0.0, 0.0, 0.0),
-                                                  0.0, 0.0, 0.0, self._srv.t_us))
+                                                  0.0, 0.0, 0.0, self._clock.t_us))
 
     def emit_battery_status(self) -> None:
         b = self.commander.battery
@@ -320,8 +321,9 @@ class Streams:
     def emit_debug_vect(self) -> None:
         fx, fy, fz = (float(v) for v in self.plant.disturbance_force_ned_n)
         tx, ty, tz = (float(v) for v in self.plant.disturbance_torque_frd_n_m)
-        self._send_fields(MSG_DEBUG_VECT, (b"DIST_F", self._srv.t_us, fx, fy, fz))
-        self._send_fields(MSG_DEBUG_VECT, (b"DIST_T", self._srv.t_us, tx, ty, tz))
+        t_us = self._clock.t_us
+        self._send_fields(MSG_DEBUG_VECT, (b"DIST_F", t_us, fx, fy, fz))
+        self._send_fields(MSG_DEBUG_VECT, (b"DIST_T", t_us, tx, ty, tz))
 
     def emit_autopilot_version(self) -> None:
         px4 = self.personality.name == "px4"
@@ -337,4 +339,4 @@ class Streams:
             version = (4 << 24) | (5 << 16) | (0 << 8) | 255                  # 4.5.0 official
         self._send(self._mav.autopilot_version_encode(
             caps, version, version, 0, 0, b"mock\0\0\0\0", b"\0" * 8, b"\0" * 8, 0, 0,
-            0x4D4F434B00000000 | self._srv.options.sysid))
+            0x4D4F434B00000000 | self._ep.sysid))
