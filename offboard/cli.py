@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
 # vehicles);
 # `sim`, `demo` and `fly` only if the kernels are already in numba's cache (a cold compile costs 30-60 s, the
 # uncompiled run 5-10 s; the flight's uncompiled tick is well inside a 250 Hz period); the other commands and
-# `fly --dry-run` never import numba. OFFBOARD_JIT=1 / 0 overrides.
+# `fly --dry-run` and `--help` never import numba. OFFBOARD_JIT=1 / 0 overrides.
 COMPILATION = {"sweep": True, "tune": True, "sim": "cached", "demo": "cached", "fly": "cached"}
 
 
@@ -52,7 +52,7 @@ def choose_compilation(argv: list[str]) -> None:
     """Decide, before any kernel module is imported, whether this process compiles its kernels (offboard.jit)."""
     from . import jit
     command = next((a for a in argv if not a.startswith("-")), None)
-    if command in COMPILATION and "--dry-run" not in argv:
+    if command in COMPILATION and not {"--dry-run", "--help", "-h"} & set(argv):
         jit.configure(COMPILATION[command])
 
 

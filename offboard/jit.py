@@ -14,22 +14,28 @@ When compiling, the first compilation of a process says so on stderr before it s
 says every 10 s that it is still at it (numba's compile events), so no command is silent for long.
 
 The cache: numba checks only the source file of the function it loads, so a kernel that calls a kernel in another
-file would keep running stale machine code after that other file changed. The cache therefore lives in a folder
-named by a hash of the contents of every source file of the package that defines kernels:
-`$NUMBA_CACHE_DIR` (or `~/.cache/offboard-smcdo/numba`) `/<hash>/`, or a folder under the system's temporary
-folder if that is not writable (a read-only home). Any edit to a kernel file starts a fresh cache; old folders
-are never read again (delete them at will).
+file (or reads a constant from one: numba freezes globals into the machine code) would keep running stale machine
+code after that other file changed. Each kernel module's kernels are therefore cached in a folder of their own,
+named by the module and a hash of the contents of the module and of every package file it imports, directly or
+through others (`module_closure`): `$NUMBA_CACHE_DIR` (or `~/.cache/offboard-smcdo/numba`)
+`/<module>-<hash>/`, or the same under the system's temporary folder if that is not writable (a read-only home).
+An edit starts fresh caches for the edited file and the kernel modules that import it; the others keep theirs
+(docs/performance.md#compilation).
+Old folders are never read again (delete them at will).
 """
 from __future__ import annotations
 
+import ast
+import functools
 import hashlib
+import inspect
 import os
 import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import Any, Callable, TypeVar
+from typing import Any, Callable, Optional, TypeVar
 
 R = TypeVar("R")
 
@@ -42,20 +48,91 @@ PROGRESS_PERIOD_S = 10.0
 COMPILED = False        # kernels made from now on are numba-compiled (set by configure / enable)
 _frozen = False         # a kernel was made: the mode can no longer change in this process
 _numba: Any = None
+_cache_dirs: dict[str, str] = {}    # kernel source file -> its cache folder, once per process
 
 
-def kernel_sources_hash(roots=PACKAGE_ROOTS) -> str:
-    """sha1 over (relative path, contents) of every .py file under `roots` that uses njit."""
-    h = hashlib.sha1()
+def _module_file(name: str, roots: tuple[Path, ...]) -> Optional[Path]:
+    """The file of module `name` ('offboard.control.law') under one of `roots` (packages by folder name)."""
+    top, _, rest = name.partition(".")
     for root in roots:
-        if not root.is_dir():
+        if root.name == top:
+            base = root.joinpath(*rest.split(".")) if rest else root
+            for path in (base.with_suffix(".py") if rest else None, base / "__init__.py"):
+                if path is not None and path.is_file():
+                    return path
+    return None
+
+
+def _module_name(path: Path, roots: tuple[Path, ...]) -> str:
+    for root in roots:
+        try:
+            rel = path.relative_to(root)
+        except ValueError:
             continue
-        for path in sorted(root.rglob("*.py")):
-            data = path.read_bytes()
-            if b"njit" in data:
-                h.update(f"{root.name}/{path.relative_to(root)}\0".encode())
-                h.update(data)
-    return h.hexdigest()[:16]
+        parts = [root.name, *rel.with_suffix("").parts]
+        return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+    return path.stem
+
+
+def _imports(path: Path, roots: tuple[Path, ...]) -> frozenset[Path]:
+    """The package files `path` imports anywhere in it (module level or inside functions), each package
+    `__init__` on the way included."""
+    st = path.stat()
+    return _parsed_imports(path, roots, st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=None)
+def _parsed_imports(path: Path, roots: tuple[Path, ...], mtime_ns: int, size: int) -> frozenset[Path]:
+    tree = ast.parse(path.read_bytes(), str(path))
+    package = _module_name(path, roots)
+    if path.name != "__init__.py":
+        package = package.rpartition(".")[0]
+    names: list[str] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = package.split(".")[:len(package.split(".")) - (node.level - 1)]
+                base = ".".join(up + ([base] if base else []))
+            names += [base] + [f"{base}.{a.name}" for a in node.names]
+    found = set()
+    for name in names:
+        parts = name.split(".")
+        for i in range(1, len(parts) + 1):         # the packages on the way, and the module itself
+            f = _module_file(".".join(parts[:i]), roots)
+            if f is not None:
+                found.add(f.resolve())
+    return frozenset(found)
+
+
+def module_closure(path: Path, roots: tuple[Path, ...] = PACKAGE_ROOTS) -> list[Path]:
+    """`path` and every file under `roots` it imports, directly or through the files it imports, sorted."""
+    seen, todo = set(), [Path(path).resolve()]
+    while todo:
+        f = todo.pop()
+        if f in seen:
+            continue
+        seen.add(f)
+        todo += [g for g in _imports(f, roots) if g not in seen]
+    return sorted(seen)
+
+
+def kernel_key(path: Path, roots: tuple[Path, ...] = PACKAGE_ROOTS) -> str:
+    """'<module>-<sha1 over (path, contents) of the module_closure of path>' (16 hex digits): the name of the
+    cache folder of the kernels defined in `path`."""
+    h = hashlib.sha1()
+    for f in module_closure(path, roots):
+        h.update(f"{_module_name(f, roots)}\0".encode())
+        h.update(f.read_bytes())
+    return f"{_module_name(Path(path).resolve(), roots)}-{h.hexdigest()[:16]}"
+
+
+def kernel_files(roots: tuple[Path, ...] = PACKAGE_ROOTS) -> list[Path]:
+    """The files under `roots` that make kernels (use njit), this one aside."""
+    return [p for root in roots if root.is_dir() for p in sorted(root.rglob("*.py"))
+            if p.resolve() != Path(__file__).resolve() and b"njit" in p.read_bytes()]
 
 
 def _writable_dir(path: str) -> bool:
@@ -66,17 +143,34 @@ def _writable_dir(path: str) -> bool:
     return os.access(path, os.W_OK)
 
 
-def cache_dir() -> str:
-    """The folder of this source version's compiled kernels (created if missing; one under the temporary folder
-    if the user's cache folder is not writable)."""
+def cache_root() -> str:
+    """The folder the kernel caches live in (created if missing; one under the temporary folder if the user's
+    cache folder is not writable)."""
     base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "offboard-smcdo",
         "numba")
-    path = os.path.join(base, kernel_sources_hash())
-    if not _writable_dir(path):
-        path = os.path.join(tempfile.gettempdir(), f"offboard-smcdo-numba-{os.getuid()}", kernel_sources_hash())
-        os.makedirs(path, exist_ok=True)
-    return path
+    if not _writable_dir(base):
+        base = os.path.join(tempfile.gettempdir(), f"offboard-smcdo-numba-{os.getuid()}")
+        os.makedirs(base, exist_ok=True)
+    return base
+
+
+def _package_root(path: Path) -> Optional[Path]:
+    """The top-level package folder `path` is in (the highest folder up with an __init__.py), if any."""
+    top = None
+    folder = path.parent
+    while (folder / "__init__.py").is_file():
+        top, folder = folder, folder.parent
+    return top
+
+
+def cache_dir(source_file: str | Path) -> str:
+    """The folder of the compiled kernels of `source_file` as it and what it imports (in this package and its
+    own) are now."""
+    path = Path(source_file).resolve()
+    own = _package_root(path)
+    roots = PACKAGE_ROOTS if own is None or own in PACKAGE_ROOTS else (*PACKAGE_ROOTS, own)
+    return os.path.join(cache_root(), kernel_key(path, roots))
 
 
 def configure(default: bool | str) -> bool:
@@ -95,13 +189,15 @@ def configure(default: bool | str) -> bool:
 
 
 def is_cached() -> bool:
-    """numba is installed and the cache folder of this source version holds compiled kernels."""
+    """numba is installed and every kernel module's folder, as its sources are now, holds compiled kernels (the
+    whole source version is in the cache: loading it takes about a second, compiling the rest tens)."""
     import importlib.util
     if importlib.util.find_spec("numba") is None:
         return False
     try:
-        return any(name.endswith(".nbi") for name in os.listdir(cache_dir()))
-    except OSError:
+        return all(any(name.endswith(".nbi") for _, _, names in os.walk(cache_dir(f)) for name in names)
+                   for f in kernel_files())
+    except (OSError, SyntaxError):
         return False
 
 
@@ -118,7 +214,7 @@ def enable() -> bool:
     config: Any = numba.config
     if config.DISABLE_JIT:
         return False
-    config.CACHE_DIR = cache_dir()
+    config.CACHE_DIR = cache_root()     # each kernel module's own folder below it: njit
     _numba = numba
     _Announcer.install(numba)
     COMPILED = True
@@ -134,8 +230,13 @@ def njit(fn: Callable[..., R]) -> Callable[..., R]:
     if not COMPILED:
         return fn
     try:
+        source = inspect.getfile(fn)
+        if source not in _cache_dirs:
+            _cache_dirs[source] = cache_dir(source)
+        _numba.config.CACHE_DIR = _cache_dirs[source]        # numba reads it when the kernel is made
         return _numba.njit(cache=True)(fn)
-    except RuntimeError:          # no usable cache location (e.g. code without a file): compile per process
+    except (RuntimeError, TypeError, OSError, SyntaxError):   # no usable cache location (e.g. code without a
+        # file): compile per process
         return _numba.njit(fn)
 
 
@@ -164,7 +265,7 @@ class _Announcer:
                 self.announced = True
                 self.t0 = time.monotonic()
                 print(f"offboard: compiling the simulation kernels (numba, once per source version; about "
-                      f"{COMPILE_ESTIMATE_S} s, cached in {_numba.config.CACHE_DIR}) ...", file=sys.stderr,
+                      f"{COMPILE_ESTIMATE_S} s, cached in {cache_root()}) ...", file=sys.stderr,
                       flush=True)
             self.depth += 1
             self.busy.set()
