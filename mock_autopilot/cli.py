@@ -18,6 +18,7 @@ import asyncio
 import math
 import signal
 import sys
+from typing import NoReturn
 
 from offboard import aio
 from offboard.paths import package_version
@@ -26,7 +27,7 @@ USAGE_EXIT = 2
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:                  # one line, exit 2
+    def error(self, message: str) -> NoReturn:              # one line, exit 2
         print(f"mock-autopilot: error: {message}", file=sys.stderr)
         raise SystemExit(USAGE_EXIT)
 

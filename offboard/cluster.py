@@ -67,7 +67,8 @@ class Runner:
 
     def __init__(self, scheduler: str | None = None, chunk_runs: int = DEFAULT_CHUNK_RUNS) -> None:
         self.scheduler, self.chunk_runs = scheduler, int(chunk_runs)
-        self._client = self._cluster = None
+        self._client: Any = None          # a dask.distributed Client and LocalCluster once connected
+        self._cluster: Any = None
         if scheduler is not None:
             self._connect(scheduler)
 

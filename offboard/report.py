@@ -72,8 +72,8 @@ def metrics(s: Series, settle_s: float = 5.0) -> dict:
     }
     rmse, rel = {}, {}
     for i, ch in enumerate(CHANNELS):
-        ok = s.d_true is not None and s.d_hat is not None and i in s.estimated_channels
-        if ok:
+        ok = False
+        if s.d_true is not None and s.d_hat is not None and i in s.estimated_channels:
             dt, dh = s.d_true[:, i], s.d_hat[:, i]
             good = np.isfinite(dt) & np.isfinite(dh)
             ok = bool(good.any())
@@ -289,13 +289,14 @@ def plot(series: list[Series], out_dir: str | Path, title: str = "", date: str =
             frame = f"{_NED[i]}, NED" if i < 3 else "Euler-generalized"
             for s in est:
                 st = style[id(s)]
-                if i not in s.estimated_channels:
+                d_true, d_hat = s.d_true, s.d_hat
+                if d_true is None or d_hat is None or i not in s.estimated_channels:
                     continue
                 lab = f" ({s.name})"
-                row[0].plot(s.t_s, s.d_true[:, i], "r-", lw=1.2, label=f"true d (lumped){lab if len(est) > 1 else ''}")
-                row[0].plot(s.t_s, s.d_hat[:, i], st, label=f"estimate d^{lab}")
-                fresh = _fresh_rows(s.d_true[:, i])
-                row[1].plot(s.t_s[fresh], s.d_hat[fresh, i] - s.d_true[fresh, i], st, label=f"estimate d^{lab}")
+                row[0].plot(s.t_s, d_true[:, i], "r-", lw=1.2, label=f"true d (lumped){lab if len(est) > 1 else ''}")
+                row[0].plot(s.t_s, d_hat[:, i], st, label=f"estimate d^{lab}")
+                fresh = _fresh_rows(d_true[:, i])
+                row[1].plot(s.t_s[fresh], d_hat[fresh, i] - d_true[fresh, i], st, label=f"estimate d^{lab}")
             row[0].set_ylabel(f"d {CHANNELS[i]} [{unit}]\n({frame})", fontsize=8)
             row[1].set_ylabel(f"d^ - d {CHANNELS[i]} [{unit}]", fontsize=8)
             for a in row:

@@ -20,7 +20,8 @@ Sample = tuple  # ((n, e, d) m, (n, e, d) m/s, (n, e, d) m/s^2, yaw rad, yaw rat
 
 
 class Trajectory(Protocol):
-    duration_s: float | None
+    @property
+    def duration_s(self) -> float | None: ...     # None: runs for ever (hover)
 
     def sample(self, t_s: float) -> Reference: ...
 

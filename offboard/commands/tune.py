@@ -242,6 +242,7 @@ def _optimize(ev: _Evaluator, space, opts, bar):
             evals += 1
             history.append({"evals": evals, "generation": 0, "best": base_eval.objective,
                             "median": base_eval.objective, "best_so_far": base_eval.objective, "sigma": SIGMA0})
+        assert best is not None            # the base file's evaluation, from the first generation on
         f = [e.objective for e in evs]
         es.tell(X, f)
         evals += len(X)

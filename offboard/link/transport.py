@@ -227,6 +227,7 @@ class MavlinkLink:
             self._serial = serial.Serial(self.endpoint.device, self.endpoint.baud, timeout=0)
         except (OSError, ValueError, serial.SerialException) as exc:
             raise LinkError(f"cannot open {self.endpoint}: {exc}") from None
+        assert self._loop is not None, "open() sets the loop first"
         self._loop.add_reader(self._serial.fileno(), self._serial_readable)
 
     def _serial_readable(self) -> None:
@@ -243,7 +244,8 @@ class MavlinkLink:
             self._transport = None
         if self._serial is not None:
             try:
-                self._loop.remove_reader(self._serial.fileno())
+                if self._loop is not None:
+                    self._loop.remove_reader(self._serial.fileno())
                 self._serial.close()
             except OSError:
                 pass
