@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import asyncio
+import signal
 import socket
+import sys
 import time
 
 from pymavlink.dialects.v20 import common as mav
@@ -147,3 +149,44 @@ class SetpointStreamer:
             except asyncio.CancelledError:
                 pass
             self._task = None
+
+
+class MockProcess:
+    """`mock-autopilot ARGS` as a user runs it, a subprocess with stdout and stderr piped. `start` waits for its
+    listening line (`port`); `stop(sig)` signals it and returns (exit code, stdout, stderr) as text; as an async
+    context manager it is killed at the end of the block if it still runs."""
+
+    def __init__(self, proc: asyncio.subprocess.Process, port: int) -> None:
+        self.proc, self.port = proc, port
+
+    @classmethod
+    async def start(cls, *args: str, timeout_s: float = 20.0) -> "MockProcess":
+        proc = await asyncio.create_subprocess_exec(sys.executable, "-m", "mock_autopilot", *args,
+                                                    stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+        try:
+            line = (await asyncio.wait_for(proc.stdout.readline(), timeout_s)).decode()
+            if not line.startswith("mock-autopilot: listening on "):
+                raise AssertionError(f"no listening line: {line!r}")
+            return cls(proc, int(line.rsplit(":", 1)[1]))
+        except BaseException:
+            await cls(proc, 0).kill()
+            raise
+
+    async def readline(self, timeout_s: float = 5.0) -> str:
+        return (await asyncio.wait_for(self.proc.stdout.readline(), timeout_s)).decode()
+
+    async def stop(self, sig: int = signal.SIGINT, timeout_s: float = 10.0) -> tuple[int, str, str]:
+        self.proc.send_signal(sig)
+        out, err = await asyncio.wait_for(self.proc.communicate(), timeout_s)
+        return self.proc.returncode, out.decode(), err.decode()
+
+    async def kill(self) -> None:
+        if self.proc.returncode is None:
+            self.proc.kill()
+            await self.proc.wait()
+
+    async def __aenter__(self) -> "MockProcess":
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        await self.kill()

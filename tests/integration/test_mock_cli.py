@@ -9,7 +9,7 @@ import sys
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
-from mock_peer import Peer
+from mock_peer import MockProcess, Peer
 
 CMD = [sys.executable, "-m", "mock_autopilot"]
 
@@ -40,25 +40,15 @@ def test_bad_vehicle_file_one_line(tmp_path):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 async def test_runs_until_signal_and_exits_0(sig):
-    proc = await asyncio.create_subprocess_exec(*CMD, "--bind", "127.0.0.1:0", "--no-remote", "--speed", "2",
-                                                stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
-    try:
-        line = (await asyncio.wait_for(proc.stdout.readline(), 20)).decode()
-        assert line.startswith("mock-autopilot: listening on 127.0.0.1:")
-        port = int(line.rsplit(":", 1)[1])
-        peer = await Peer.open(("127.0.0.1", port))
+    async with await MockProcess.start("--bind", "127.0.0.1:0", "--no-remote", "--speed", "2") as mock:
+        peer = await Peer.open(("127.0.0.1", mock.port))
         peer.send(peer.mav.heartbeat_encode(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0))
         hb = await peer.wait("HEARTBEAT", timeout=5)
         assert hb.autopilot == mav.MAV_AUTOPILOT_PX4
         peer.send_raw(b"junk")
         await asyncio.sleep(0.1)
         peer.close()
-        proc.send_signal(sig)
-        out, err = await asyncio.wait_for(proc.communicate(), 10)
-    finally:
-        if proc.returncode is None:
-            proc.kill()
-            await proc.wait()
-    assert proc.returncode == 0, err.decode()
-    assert "stopped at t=" in out.decode() and "rx bad 1" in out.decode()
-    assert "Traceback" not in err.decode()
+        code, out, err = await mock.stop(sig)
+    assert code == 0, err
+    assert "stopped at t=" in out and "rx bad 1" in out
+    assert "Traceback" not in err

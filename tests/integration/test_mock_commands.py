@@ -257,6 +257,17 @@ async def test_bad_setpoints_rejected_and_counted(px4):
     assert await peer.command(mav.MAV_CMD_DO_SET_MODE, 1, 6, 0) == TEMP_REJECTED
 
 
+async def _offboard_armed(peer, make) -> SetpointStreamer:
+    """Stream `make()` at 25 Hz, switch to OFFBOARD and arm; the streamer keeps going (stop it at the end)."""
+    streamer = SetpointStreamer(peer, rate_hz=25.0)
+    streamer.make = make
+    streamer.start()
+    await asyncio.sleep(0.2)
+    assert await peer.command(mav.MAV_CMD_DO_SET_MODE, 1, 6, 0) == ACCEPTED
+    assert await peer.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+    return streamer
+
+
 async def test_position_target_offboard_flight(px4):
     mock, peer = px4
     target = (1.0, -0.5, -2.0)
@@ -264,12 +275,7 @@ async def test_position_target_offboard_flight(px4):
     def sp():
         return peer.mav.set_position_target_local_ned_encode(0, 1, 1, mav.MAV_FRAME_LOCAL_NED, 0b100111111000,
                                                              *target, 0, 0, 0, 0, 0, 0, 0.3, 0)
-    streamer = SetpointStreamer(peer, rate_hz=25.0)
-    streamer.make = sp
-    streamer.start()
-    await asyncio.sleep(0.2)
-    assert await peer.command(mav.MAV_CMD_DO_SET_MODE, 1, 6, 0) == ACCEPTED
-    assert await peer.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+    streamer = await _offboard_armed(peer, sp)
     await asyncio.sleep(2.5)                                                            # 10 s simulated
     lp = await peer.wait("LOCAL_POSITION_NED")
     assert math.dist((lp.x, lp.y, lp.z), target) < 0.2
@@ -286,12 +292,7 @@ async def test_torque_mode_actuator_control_target(px4):
     def sp():
         return peer.mav.set_actuator_control_target_encode(0, 0, 1, 1,
                                                            (state["roll"], 0.0, 0.0, hover, 0, 0, 0, 0))
-    streamer = SetpointStreamer(peer, rate_hz=25.0)
-    streamer.make = sp
-    streamer.start()
-    await asyncio.sleep(0.2)
-    assert await peer.command(mav.MAV_CMD_DO_SET_MODE, 1, 6, 0) == ACCEPTED
-    assert await peer.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+    streamer = await _offboard_armed(peer, sp)
     await asyncio.sleep(0.2)
     state["roll"] = 0.01                                                                 # small + roll torque
     since = len(peer.msgs)

@@ -12,7 +12,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from hover_peer import HoverPeer, open_pair
 from mock_autopilot.faults import FaultSettings
-from mock_peer import Peer
+from mock_peer import MockProcess, Peer
 
 CMD = [sys.executable, "-m", "mock_autopilot"]
 FAULTS = dict(loss=0.2, delay_ms=20.0, jitter_ms=10.0)
@@ -110,30 +110,21 @@ async def test_realtime_faults_act_in_mock_time():
 
 
 async def test_cli_fault_flags_and_exit_summary():
-    proc = await asyncio.create_subprocess_exec(
-        *CMD, "--bind", "127.0.0.1:0", "--no-remote", "--speed", "4", "--loss", "0.3", "--delay-ms", "20",
-        "--jitter-ms", "5", "--duplicate", "0.2", "--reorder", "0.2", "--blackout", "100:1", "--fault-seed", "9",
-        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
-    try:
-        line = (await asyncio.wait_for(proc.stdout.readline(), 20)).decode()
-        port = int(line.rsplit(":", 1)[1])
-        line2 = (await asyncio.wait_for(proc.stdout.readline(), 5)).decode()
+    async with await MockProcess.start(
+            "--bind", "127.0.0.1:0", "--no-remote", "--speed", "4", "--loss", "0.3", "--delay-ms", "20",
+            "--jitter-ms", "5", "--duplicate", "0.2", "--reorder", "0.2", "--blackout", "100:1", "--fault-seed",
+            "9") as mock:
+        line2 = await mock.readline()
         assert "link faults (both): loss 0.3, delay 20 ms" in line2 and "(100.0, 1.0)" in line2
-        peer = await Peer.open(("127.0.0.1", port))
+        peer = await Peer.open(("127.0.0.1", mock.port))
         for _ in range(40):
             peer.send(peer.mav.heartbeat_encode(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0))
             await asyncio.sleep(0.02)
         await peer.wait("HEARTBEAT", timeout=5, since=0)
         await asyncio.sleep(0.3)
         peer.close()
-        proc.send_signal(2)
-        out, err = await asyncio.wait_for(proc.communicate(), 10)
-    finally:
-        if proc.returncode is None:
-            proc.kill()
-            await proc.wait()
-    out = out.decode()
-    assert proc.returncode == 0 and "Traceback" not in err.decode(), err.decode()
+        code, out, err = await mock.stop()
+    assert code == 0 and "Traceback" not in err, err
     summary = [ln for ln in out.splitlines() if "stopped at" in ln][0]
     assert "faults rx: 40 in, lost" in summary and "faults tx:" in summary and "duplicated" in summary
 

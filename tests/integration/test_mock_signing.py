@@ -12,7 +12,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 
 from mock_autopilot.server import MockAutopilot, MockOptions
-from mock_peer import PX4_HOLD, PX4_OFFBOARD, Peer, SetpointStreamer
+from mock_peer import PX4_HOLD, PX4_OFFBOARD, MockProcess, Peer, SetpointStreamer
 from offboard.mavsign import Signing
 
 KEY = bytes.fromhex("8f" * 16 + "3c" * 16)
@@ -189,25 +189,15 @@ def test_cli_refuses_bad_key_file(tmp_path, mode, content, needle):
 
 async def test_cli_signing_run_reports_rejections(tmp_path):
     key = _key_file(tmp_path)
-    proc = await asyncio.create_subprocess_exec(
-        *CMD, "--signing-key", str(key), "--allow-unsigned", "HEARTBEAT", "--bind", "127.0.0.1:0", "--no-remote",
-        "--speed", "4", stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
-    try:
-        line = (await asyncio.wait_for(proc.stdout.readline(), 20)).decode()
-        port = int(line.rsplit(":", 1)[1])
-        bad = await Peer.open(("127.0.0.1", port))
+    async with await MockProcess.start("--signing-key", str(key), "--allow-unsigned", "HEARTBEAT", "--bind",
+                                       "127.0.0.1:0", "--no-remote", "--speed", "4") as mock:
+        bad = await Peer.open(("127.0.0.1", mock.port))
         bad.send(bad.mav.heartbeat_encode(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0))
         await bad.wait("HEARTBEAT", timeout=5)
         bad.send(bad.mav.command_long_encode(1, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0))
         await bad.wait("STATUSTEXT", lambda m: "Rejected unsigned COMMAND_LONG" in m.text, timeout=5, since=0)
         bad.close()
-        proc.send_signal(2)
-        out, err = await asyncio.wait_for(proc.communicate(), 10)
-    finally:
-        if proc.returncode is None:
-            proc.kill()
-            await proc.wait()
-    out = out.decode()
-    assert proc.returncode == 0, err.decode()
+        code, out, err = await mock.stop()
+    assert code == 0, err
     assert "mock-autopilot: Rejected unsigned COMMAND_LONG from 127.0.0.1:" in out
     assert "signing: rejected 1 (unsigned 1, bad signature 0, replay 0)" in out
