@@ -23,7 +23,7 @@ sys.path.insert(0, str(ROOT))
 os.environ.setdefault("OFFBOARD_JIT", "1")   # benchmarks measure the compiled kernels (offboard/jit.py)
 
 from mock_autopilot.batch import BatchParameters, run_batch  # noqa: E402
-from offboard.settings import load_scenario  # noqa: E402
+from mock_autopilot.settings import load_scenario  # noqa: E402
 from offboard.sweep import DEFAULT_VARY, parse_vary, sample, truth_and_model  # noqa: E402
 
 

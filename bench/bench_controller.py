@@ -23,7 +23,7 @@ from mock_autopilot.disturbance import Disturbances  # noqa: E402
 from mock_autopilot.plant import Plant  # noqa: E402
 from mock_autopilot.sim import run_scenario, send_setpoint, to_vehicle_state  # noqa: E402
 from offboard.build import build_controller, build_trajectory  # noqa: E402
-from offboard.settings import load_scenario  # noqa: E402
+from mock_autopilot.settings import load_scenario  # noqa: E402
 
 SCENARIO = str(ROOT / "configs" / "scenarios" / "paper_spiral.yaml")
 

@@ -166,10 +166,10 @@ async def bench_cpu_realtime(wall_s: float) -> dict:
 
 
 def bench_micro() -> dict:
-    from offboard.settings import load_vehicle
+    from mock_autopilot.settings import load_sim_vehicle
     from mock_autopilot.plant import Plant
     from mock_autopilot.server import DEFAULT_VEHICLE
-    v = load_vehicle(DEFAULT_VEHICLE)
+    v = load_sim_vehicle(DEFAULT_VEHICLE)
     p = Plant(v)
     p.set_attitude_target((1.0, 0.0, 0.0, 0.0), 0.62)
     n = 5000
@@ -228,9 +228,9 @@ def bench_codec() -> dict:
 
 
 async def main_async(args) -> dict:
-    from offboard.settings import load_vehicle
+    from mock_autopilot.settings import load_sim_vehicle
     from mock_autopilot.server import DEFAULT_VEHICLE
-    hover = load_vehicle(DEFAULT_VEHICLE).hover_thrust
+    hover = load_sim_vehicle(DEFAULT_VEHICLE).hover_thrust
     res = {"micro": bench_micro()}
     print(f"micro: physics step {res['micro']['physics_step_us']:.1f} us; us per message, pymavlink -> lean "
           f"codec:", flush=True)

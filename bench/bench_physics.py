@@ -33,9 +33,9 @@ os.environ.setdefault("OFFBOARD_JIT", "1")   # benchmarks measure the compiled k
 from mock_autopilot.disturbance import Disturbances  # noqa: E402
 from mock_autopilot.dynamics import QuadrotorDynamics  # noqa: E402
 from mock_autopilot.plant import Plant  # noqa: E402
+from mock_autopilot.settings import (DisturbanceSettings, DrydenSettings, GustSettings, SinusoidSettings,  # noqa: E402
+                                     load_sim_vehicle)
 from offboard.frames import euler_to_quat  # noqa: E402
-from offboard.settings import (DisturbanceSettings, DrydenSettings, GustSettings, SinusoidSettings,  # noqa: E402
-                               load_vehicle)
 
 VEHICLE = ROOT / "configs/vehicles/x500.yaml"
 DISTURBANCE = DisturbanceSettings(
@@ -51,9 +51,9 @@ import json, sys, time
 t0 = time.perf_counter()
 import mock_autopilot.server
 from mock_autopilot.plant import Plant
-from offboard.settings import load_vehicle
+from mock_autopilot.settings import load_sim_vehicle
 t1 = time.perf_counter()
-p = Plant(load_vehicle(sys.argv[1]), None, position_ned_m=(0.0, 0.0, -50.0))
+p = Plant(load_sim_vehicle(sys.argv[1]), None, position_ned_m=(0.0, 0.0, -50.0))
 p.set_attitude_target((1.0, 0.0, 0.0, 0.0), 0.5)
 p.step()
 t2 = time.perf_counter()
@@ -111,7 +111,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5, help="measurements per number; the median is reported")
     ap.add_argument("--no-compile", action="store_true", help="skip the (slow) compile-from-scratch measurement")
     args = ap.parse_args()
-    vehicle = load_vehicle(VEHICLE)
+    vehicle = load_sim_vehicle(VEHICLE)
     n = int(round(args.seconds / 0.001))
     load_before = os.getloadavg()
 

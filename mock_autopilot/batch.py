@@ -21,11 +21,12 @@ from offboard.build import LAWS, build_controller, build_trajectory, check_feasi
 from offboard.control.law import tick
 from offboard.frames import GRAVITY_M_S2
 from offboard.jit import njit
-from offboard.settings import ControllerSettings, Scenario
+from offboard.settings import ControllerSettings
 
 from .disturbance import Disturbances
 from .dynamics import X_POS_NED_M, X_QUAT, X_RATES_FRD_RAD_S, X_VEL_NED_M_S
 from .plant import Plant, clip01, clip_unit, plant_step, put_attitude_target, put_torque_target
+from .settings import Scenario
 
 
 # --- per-vehicle parameters ----------------------------------------------------------------------------------------

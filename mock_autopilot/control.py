@@ -22,9 +22,10 @@ import numpy as np
 
 from offboard.frames import GRAVITY_M_S2, quat_multiply_tuple, rotation_to_quat_tuple
 from offboard.jit import njit
-from offboard.settings import InnerLoopSettings, PositionLoopSettings, VehicleSettings
+from offboard.settings import VehicleSettings
 
 from .dynamics import Vec3f, Vec4f, float3, float4
+from .settings import InnerLoopSettings, PositionLoopSettings, SimVehicleSettings
 
 Quat = tuple[float, float, float, float]
 _ZERO: Vec3f = (0.0, 0.0, 0.0)
@@ -708,7 +709,7 @@ class PositionController:
     FRD -> NED, normalized collective thrust). Setpoints NED; None (or NaN) per axis = not controlled, as
     PX4's type_mask; an axis with nothing controlled gets zero acceleration (hover in z)."""
 
-    def __init__(self, vehicle: VehicleSettings, hover_thrust: float | None = None,
+    def __init__(self, vehicle: SimVehicleSettings, hover_thrust: float | None = None,
                  settings: PositionLoopSettings | None = None) -> None:
         self.vehicle = vehicle
         s = settings or vehicle.position_loop

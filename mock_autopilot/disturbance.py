@@ -19,7 +19,8 @@ from typing import Sequence
 import numpy as np
 
 from offboard.jit import njit
-from offboard.settings import DisturbanceSettings, DrydenSettings, GustSettings, SinusoidSettings
+
+from .settings import DisturbanceSettings, DrydenSettings, GustSettings, SinusoidSettings
 
 Vec3f = tuple[float, float, float]
 _ZERO: Vec3f = (0.0, 0.0, 0.0)

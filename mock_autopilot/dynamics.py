@@ -24,7 +24,8 @@ import numpy as np
 
 from offboard.frames import GRAVITY_M_S2, euler_to_quat, quat_multiply_tuple
 from offboard.jit import njit
-from offboard.settings import VehicleSettings
+
+from .settings import SimVehicleSettings
 
 Vec3f = tuple[float, float, float]
 Vec4f = tuple[float, float, float, float]
@@ -234,7 +235,7 @@ def float4(v: Sequence[float]) -> Vec4f:
 class QuadrotorDynamics:
     """Quadrotor rigid body driven by 4 normalized motor commands; `params` and `x` are the kernel's vectors."""
 
-    def __init__(self, vehicle: VehicleSettings, position_ned_m: Sequence[float] = (0.0, 0.0, 0.0),
+    def __init__(self, vehicle: SimVehicleSettings, position_ned_m: Sequence[float] = (0.0, 0.0, 0.0),
                  yaw_rad: float = 0.0, ground_z_ned_m: float = 0.0) -> None:
         self.vehicle = vehicle
         p = np.zeros(N_P)

@@ -30,9 +30,9 @@ import numpy as np
 
 from offboard.frames import quat_multiply_tuple
 from offboard.jit import njit
-from offboard.settings import EstimatorSettings
 
 from .dynamics import X_ON_GROUND, X_POS_NED_M, X_QUAT, X_RATES_FRD_RAD_S, X_VEL_NED_M_S
+from .settings import EstimatorSettings
 
 # parameter slots (3 each unless noted): the processes' a = exp(-step / tau) and b = std sqrt(1 - a^2)
 EST_P_POS_A = 0

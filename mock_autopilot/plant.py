@@ -19,7 +19,6 @@ import numpy as np
 
 from offboard.frames import euler_to_quat, quat_multiply_tuple
 from offboard.jit import njit
-from offboard.settings import VehicleSettings
 
 from .control import (MIX_X_SAT_NEG, MIX_X_SAT_POS, POSC_X_VEL_INT, RATE_X_SAT_NEG, RATE_X_SAT_POS,
                       AttitudeController, Mixer, PositionController, RateController, attitude_control, axes_or_nan,
@@ -27,6 +26,7 @@ from .control import (MIX_X_SAT_NEG, MIX_X_SAT_POS, POSC_X_VEL_INT, RATE_X_SAT_N
 from .disturbance import Disturbances, disturbance_update
 from .dynamics import (X_ON_GROUND, X_POS_NED_M, X_QUAT, X_RATES_FRD_RAD_S, X_T_S, X_VEL_NED_M_S,
                        QuadrotorDynamics, RigidBodyState, float3, float4, rigid_body_step)
+from .settings import SimVehicleSettings
 
 # setpoint modes (plant_step's mode argument)
 MODE_OFF, MODE_ATTITUDE, MODE_RATES, MODE_TORQUE, MODE_POSITION = 0, 1, 2, 3, 4
@@ -220,7 +220,7 @@ class Plant:
 
     MODES = ("off", "attitude", "rates", "torque", "position")
 
-    def __init__(self, vehicle: VehicleSettings, disturbances: Disturbances | None = None,
+    def __init__(self, vehicle: SimVehicleSettings, disturbances: Disturbances | None = None,
                  position_ned_m: Sequence[float] = (0.0, 0.0, 0.0), yaw_rad: float = 0.0,
                  physics_dt_s: float = 0.001) -> None:
         if not physics_dt_s > 0.0:

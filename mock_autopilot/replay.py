@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 
 from offboard.frames import GRAVITY_M_S2, quat_multiply_tuple
-from offboard.settings import VehicleSettings
 
 from .dynamics import X_POS_NED_M, X_QUAT, X_RATES_FRD_RAD_S, X_VEL_NED_M_S
 from .estimator import Estimator, is_modelled
 from .plant import Plant
+from .settings import SimVehicleSettings, load_sim_vehicle
 
 ATTITUDE_IGNORE = 128   # SET_ATTITUDE_TARGET type_mask bit: body rates are the setpoint
 
@@ -75,7 +75,7 @@ class Replay:
         return euler_zyx(self.q_true)
 
 
-def replay(vehicle: VehicleSettings, sp: dict[str, np.ndarray], t_start_s: float, t_end_s: float,
+def replay(vehicle: SimVehicleSettings, sp: dict[str, np.ndarray], t_start_s: float, t_end_s: float,
            seed: int = 1, physics_dt_s: float = 0.001, sample_dt_s: float = 0.004,
            wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Replay:
     """Fly the setpoints sent in [t_start_s, t_end_s) (autopilot time) into the mock's plant, from a steady
@@ -198,7 +198,7 @@ _AXIS = {"step_roll": 0, "step_pitch": 1, "step_yaw": 2}
 _EULER_COLUMNS = ("sp_roll_deg", "sp_pitch_deg", "sp_yaw_deg")
 
 
-def compare_steps(vehicle: VehicleSettings, sp: dict[str, np.ndarray], px4: dict[str, np.ndarray],
+def compare_steps(vehicle: SimVehicleSettings, sp: dict[str, np.ndarray], px4: dict[str, np.ndarray],
                   seeds: tuple[int, ...] = (1, 2, 3, 4, 5)) -> list[tuple[str, StepMetrics, StepMetrics]]:
     """Per attitude step of the setpoint table (sp_type step_roll / step_pitch / step_yaw): (kind, PX4's metrics
     from its EKF attitude `px4` (t_boot_s, roll_deg, pitch_deg, yaw_deg), the mock's (its estimate, mean over
@@ -227,7 +227,7 @@ def compare_steps(vehicle: VehicleSettings, sp: dict[str, np.ndarray], px4: dict
     return out
 
 
-def compare_chirp(vehicle: VehicleSettings, sp: dict[str, np.ndarray], px4: dict[str, np.ndarray],
+def compare_chirp(vehicle: SimVehicleSettings, sp: dict[str, np.ndarray], px4: dict[str, np.ndarray],
                   freqs_hz: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0), f0_hz: float = 0.2,
                   rate_hz_s: float = 0.19) -> list[tuple[float, float, float, float, float]]:
     """The roll chirp (sp_type chirp_roll) replayed: per frequency (f, mock gain, mock phase deg, PX4 gain, PX4
@@ -252,13 +252,12 @@ def main(argv: list[str] | None = None) -> int:
     """Print the mock-vs-PX4 tables (docs/mock.md) from tests/data/px4_sih for a vehicle file."""
     import argparse
 
-    from offboard.settings import load_vehicle
     root = Path(__file__).resolve().parents[1]
     ap = argparse.ArgumentParser(prog="python -m mock_autopilot.replay", description=main.__doc__)
     ap.add_argument("--vehicle", default=str(root / "configs" / "vehicles" / "sih_quad.yaml"))
     ap.add_argument("--data", default=str(root / "tests" / "data" / "px4_sih"))
     a = ap.parse_args(argv)
-    vehicle = load_vehicle(a.vehicle)
+    vehicle = load_sim_vehicle(a.vehicle)
     data = Path(a.data)
     print("| step | delay mock / PX4 (s) | rise 10-90 mock / PX4 (s) | overshoot mock / PX4 (%) |")
     print("|---|---|---|---|")

@@ -66,8 +66,8 @@ MAX_DATAGRAM_BYTES = 1472      # lockstep packetising: at most one Ethernet MTU 
 class MockOptions:
     """Everything `mock-autopilot` takes on its command line (units SI; addresses (host, port))."""
     vehicle_path: str | Path | None = None          # default configs/vehicles/x500.yaml
-    scenario_path: str | Path | None = None         # offboard.settings.ScenarioFile: disturbance, seed, vehicle
-    vehicle: object | None = None                   # a VehicleSettings object (overrides vehicle_path)
+    scenario_path: str | Path | None = None         # mock_autopilot.settings.ScenarioFile: disturbance, seed, vehicle
+    vehicle: object | None = None                   # a SimVehicleSettings object (overrides vehicle_path)
     disturbance: object | None = None               # a DisturbanceSettings object (overrides the scenario's)
     autopilot: str = "px4"
     bind: tuple[str, int] = ("127.0.0.1", 14580)
@@ -119,7 +119,7 @@ class MockAutopilot:
     """A simulated PX4 / ArduPilot multicopter on a UDP MAVLink endpoint."""
 
     def __init__(self, options: MockOptions | None = None) -> None:
-        from offboard.settings import load_scenario, load_vehicle   # late: keeps `import server` light
+        from .settings import load_scenario, load_sim_vehicle   # late: keeps `import server` light
         from .disturbance import Disturbances
         from .plant import Plant
 
@@ -135,7 +135,7 @@ class MockAutopilot:
             disturbance = disturbance if disturbance is not None else sc.file.disturbance
             seed = sc.file.seed if seed is None else seed
         if vehicle is None:
-            vehicle = load_vehicle(o.vehicle_path or DEFAULT_VEHICLE)
+            vehicle = load_sim_vehicle(o.vehicle_path or DEFAULT_VEHICLE)
         self.vehicle = vehicle
         self.seed = 1 if seed is None else int(seed)
         dist = Disturbances.from_settings(disturbance, self.seed, o.physics_dt_s) if disturbance is not None else None

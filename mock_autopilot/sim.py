@@ -24,11 +24,11 @@ from offboard.control.types import VehicleState
 from offboard.frames import GRAVITY_M_S2, euler_rate_matrix, quat_to_rotation
 from offboard.control.model import euler_rate_matrix_and_derivative
 from offboard.report import Series
-from offboard.settings import Scenario
 
 from .disturbance import Disturbances
 from .dynamics import RigidBodyState
 from .plant import Plant
+from .settings import Scenario
 
 
 @dataclass

@@ -31,7 +31,7 @@ class ClusterError(Exception):
 @dataclass
 class Job:
     """One batch: runs i = 0..n-1 fly laws[i] with params row i (and controllers[i] if given)."""
-    scenario: Any                           # offboard.settings.Scenario
+    scenario: Any                           # mock_autopilot.settings.Scenario
     laws: Sequence[str]
     params: Any                             # mock_autopilot.batch.BatchParameters
     controllers: Optional[Sequence] = None  # ControllerSettings per run, or None: the scenario's

@@ -16,7 +16,7 @@ import types
 import typing
 from dataclasses import field
 from pathlib import Path
-from typing import Any, Literal, Union
+from typing import Any, Collection, Literal, Union
 
 import yaml
 
@@ -136,7 +136,7 @@ def _convert(value: Any, tp: Any, meta: dict, file: str, key: str) -> Any:
     raise TypeError(f"unsupported settings type {tp!r}")  # a programming error, not a user error
 
 
-def _build(cls: type, data: Any, file: str, prefix: str) -> Any:
+def _build(cls: type, data: Any, file: str, prefix: str, skip: Collection[str] = ()) -> Any:
     where = prefix or "(top level)"
     if data is None:
         data = {}
@@ -145,9 +145,10 @@ def _build(cls: type, data: Any, file: str, prefix: str) -> Any:
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     for k in data:
-        if k not in fields:
-            allowed = ", ".join(sorted(fields))
-            close = difflib.get_close_matches(str(k), list(fields), n=1, cutoff=0.6)
+        if k not in fields and k not in skip:
+            keys = sorted(set(fields) | set(skip))
+            allowed = ", ".join(keys)
+            close = difflib.get_close_matches(str(k), keys, n=1, cutoff=0.6)
             hint = f"did you mean {close[0]!r}? " if close else ""
             _fail(file, f"{prefix}.{k}" if prefix else str(k), f"unknown key ({hint}allowed keys: {allowed})")
     kwargs = {}
@@ -193,14 +194,15 @@ def _shipped_hint(p: Path) -> str:
     return f"; the shipped file is {shipped}" if shipped.exists() else ""
 
 
-def load_settings(cls: type, data: Any, file: str | Path, prefix: str = "") -> Any:
-    """Validate a mapping against the settings dataclass `cls`; raises ConfigError naming `file` and the key."""
-    return _build(cls, data, str(file), prefix)
+def load_settings(cls: type, data: Any, file: str | Path, prefix: str = "", skip: Collection[str] = ()) -> Any:
+    """Validate a mapping against the settings dataclass `cls`; raises ConfigError naming `file` and the key.
+    skip: top-level keys that another schema (a subclass of `cls`) declares; left unread and unchecked here."""
+    return _build(cls, data, str(file), prefix, skip)
 
 
-def load_file(cls: type, path: str | Path) -> Any:
-    """Load and validate one YAML file as settings `cls`."""
-    return load_settings(cls, load_yaml(path), path)
+def load_file(cls: type, path: str | Path, skip: Collection[str] = ()) -> Any:
+    """Load and validate one YAML file as settings `cls` (skip: see load_settings)."""
+    return load_settings(cls, load_yaml(path), path, skip=skip)
 
 
 def referenced_file(base_file: str | Path, key: str, ref: str) -> Path:

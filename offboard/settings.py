@@ -1,15 +1,21 @@
-"""The settings schemas: vehicle, controller, trajectory, disturbance, scenario.
+"""The offboard program's settings schemas: the vehicle's airframe, the controller, the trajectory, the model
+mismatch and the mission (`offboard fly`).
 
 Each field states its unit, range and meaning (see `offboard.config.spec`); the config reference (docs/config.md) is
 generated from these declarations (`offboard check-config --reference`). Frames: world NED, body FRD.
 Loading goes through `offboard.config.load_file`, which turns any mistake into one line naming file and key.
+
+The simulator's schemas (the simulated vehicle's motors, drag, inner loops, position loop and estimator model; the
+disturbances; the scenario file) are the mock's: mock_autopilot/settings.py. The airframe is declared here, not
+there, because the controller builds its nominal model from it and the flight program must load it without the
+simulator; the mock's SimVehicleSettings extends it. Nothing here imports mock_autopilot.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, Optional
+from typing import ClassVar, Literal, Optional
 
 from .config import ConfigError, load_file, load_settings, load_yaml, referenced_file, section, spec
 from .frames import GRAVITY_M_S2
@@ -21,104 +27,15 @@ Vec6 = tuple[float, ...]
 # --- vehicle ----------------------------------------------------------------------------------------------------
 
 @dataclass(frozen=True, kw_only=True)
-class InnerLoopSettings:
-    """PX4-like attitude and rate loops of the mock autopilot (MC_*_P, MC_*RATE_* analogues)."""
-    attitude_p: Vec3 = spec("1/s", "attitude error -> body rate gain (MC_ROLL_P, MC_PITCH_P, MC_YAW_P)",
-                            [6.5, 6.5, 2.8], min=0.0, max=50.0, shape=3)
-    rate_p: Vec3 = spec("1/s", "body-rate error -> angular acceleration gain", [20.0, 20.0, 8.0],
-                        min=0.0, max=500.0, shape=3)
-    rate_i: Vec3 = spec("1/s^2", "body-rate integral gain", [10.0, 10.0, 4.0], min=0.0, max=1000.0, shape=3)
-    rate_d: Vec3 = spec("-", "body-rate derivative gain", [0.1, 0.1, 0.0], min=0.0, max=10.0, shape=3)
-    rate_integrator_limit: Vec3 = spec("rad/s^2", "anti-windup limit of the rate integrator",
-                                       [3.0, 3.0, 3.0], min=0.0, max=100.0, shape=3)
-    max_rate_deg_s: Vec3 = spec("deg/s", "body-rate limits (MC_ROLLRATE_MAX, ...)", [220.0, 220.0, 200.0],
-                                min=1.0, max=2000.0, shape=3)
-    yaw_weight: float = spec("-", "yaw priority against tilt in the attitude error (MC_YAW_WEIGHT)", 0.4,
-                             min=0.0, max=1.0)
-    rate_units: Literal["acceleration", "px4"] = spec(
-        "", "acceleration: rate_p/i/d give angular acceleration (torque = J alpha + w x J w); px4: they are PX4's "
-        "MC_*RATE_P/I/D on normalized torque (times rate_k), as PX4's allocator scales it for this rotor geometry",
-        "acceleration")
-    rate_k: Vec3 = spec("-", "rate-controller output gain (MC_ROLLRATE_K, MC_PITCHRATE_K, MC_YAWRATE_K); px4 units "
-                        "only", [1.0, 1.0, 1.0], min=0.0, max=10.0, shape=3)
-    control_rate_hz: float = spec("Hz", "rate of the attitude/rate loops and the mixer (PX4 SIH: 250, its simulator "
-                                  "step); 0: every physics step", 0.0, min=0.0, max=10000.0)
-    output_delay: bool = spec("", "the motors get the loops' commands one control period later (PX4 SIH: its "
-                              "simulator reads the actuator outputs of the previous step)", False)
-    rate_setpoint_delay: bool = spec("", "the rate loop gets the attitude loop's rate setpoint one control period "
-                                     "later (PX4: mc_rate_control runs on the gyro sample, before mc_att_control "
-                                     "has the attitude of that step)", False)
-    gyro_cutoff_hz: float = spec("Hz", "low-pass on the body rates the rate loop uses (IMU_GYRO_CUTOFF, 2nd order); "
-                                 "0: none", 0.0, min=0.0, max=1000.0)
-    yaw_torque_cutoff_hz: float = spec("Hz", "1st-order low-pass on the yaw torque (MC_YAW_TQ_CUTOFF); px4 units "
-                                       "only, 0: none", 0.0, min=0.0, max=1000.0)
-    d_term_cutoff_hz: float = spec("Hz", "low-pass on the rate derivative of the D term (IMU_DGYRO_CUTOFF; 2nd order "
-                                   "when gyro_cutoff_hz > 0, else 1st order)", 30.0, min=0.1, max=1000.0)
-
-
-@dataclass(frozen=True, kw_only=True)
-class PositionLoopSettings:
-    """PX4-like cascaded position controller of the mock (MPC_* analogues): position P -> velocity PID ->
-    acceleration -> thrust vector. Used by the mock's Hold/Position/Takeoff/Land and offboard position setpoints."""
-    position_p: Vec3 = spec("1/s", "position error -> velocity gain, NED (MPC_XY_P, MPC_XY_P, MPC_Z_P)",
-                            [0.95, 0.95, 1.0], min=0.0, max=10.0, shape=3)
-    velocity_p: Vec3 = spec("1/s", "velocity error -> acceleration gain (MPC_XY_VEL_P_ACC, MPC_Z_VEL_P_ACC)",
-                            [1.8, 1.8, 4.0], min=0.0, max=50.0, shape=3)
-    velocity_i: Vec3 = spec("1/s^2", "velocity integral gain (MPC_XY_VEL_I_ACC, MPC_Z_VEL_I_ACC)",
-                            [0.4, 0.4, 2.0], min=0.0, max=50.0, shape=3)
-    velocity_d: Vec3 = spec("-", "velocity derivative gain (MPC_XY_VEL_D_ACC, MPC_Z_VEL_D_ACC)",
-                            [0.2, 0.2, 0.0], min=0.0, max=10.0, shape=3)
-    max_speed_xy_m_s: float = spec("m/s", "horizontal speed limit (MPC_XY_VEL_MAX)", 12.0, min=0.1, max=50.0)
-    max_speed_up_m_s: float = spec("m/s", "climb speed limit (MPC_Z_VEL_MAX_UP)", 3.0, min=0.1, max=20.0)
-    max_speed_down_m_s: float = spec("m/s", "descent speed limit (MPC_Z_VEL_MAX_DN)", 1.5, min=0.1, max=20.0)
-    thrust_min: float = spec("-", "least normalized collective thrust (MPC_THR_MIN)", 0.12, min=0.0, max=0.5)
-    thrust_max: float = spec("-", "largest normalized collective thrust (MPC_THR_MAX)", 1.0, min=0.5, max=1.0)
-    thrust_xy_margin: float = spec("-", "thrust kept for horizontal control at full vertical demand "
-                                   "(MPC_THR_XY_MARG)", 0.3, min=0.0, max=0.5)
-    velocity_derivative_lp_hz: float = spec("Hz", "low-pass cutoff of the velocity derivative (MPC_VELD_LP)",
-                                            5.0, min=0.1, max=100.0)
-
-
-@dataclass(frozen=True, kw_only=True)
-class EstimatorSettings:
-    """The mock's model of the autopilot's state estimate (PX4: EKF2) between the simulated truth and the telemetry:
-    first-order Gauss-Markov error processes (std, correlation time) on position, velocity and attitude, white
-    velocity noise, a latency, and estimator resets announced by ODOMETRY's reset_counter. Seeded (the mock's
-    seed). All stds zero (the default): the telemetry is the truth."""
-    position_error_std_m: Vec3 = spec("m", "std of the position error, NED", [0.0, 0.0, 0.0], min=0.0, max=100.0,
-                                      shape=3)
-    position_error_tau_s: Vec3 = spec("s", "correlation time of the position error", [3.0, 3.0, 5.0], min=0.01,
-                                      max=10000.0, shape=3)
-    velocity_error_std_m_s: Vec3 = spec("m/s", "std of the velocity error, NED (independent of the position error, "
-                                        "as EKF2's)", [0.0, 0.0, 0.0], min=0.0, max=100.0, shape=3)
-    velocity_error_tau_s: Vec3 = spec("s", "correlation time of the velocity error", [3.0, 3.0, 3.0], min=0.01,
-                                      max=10000.0, shape=3)
-    velocity_noise_m_s: Vec3 = spec("m/s", "white noise on the velocity, NED (std per estimator step)",
-                                    [0.0, 0.0, 0.0], min=0.0, max=10.0, shape=3)
-    attitude_error_std_deg: Vec3 = spec("deg", "std of the attitude error about the body roll, pitch and yaw axes",
-                                        [0.0, 0.0, 0.0], min=0.0, max=90.0, shape=3)
-    attitude_error_tau_s: Vec3 = spec("s", "correlation time of the attitude error", [5.0, 5.0, 20.0], min=0.01,
-                                      max=10000.0, shape=3)
-    error_smoothing_s: float = spec("s", "time constant of a first-order smoothing of the three errors (EKF2's "
-                                    "are smooth below a second); 0: none", 0.0, min=0.0, max=100.0)
-    velocity_error_follows_position: bool = spec(
-        "", "the velocity error includes the smoothed position error's rate of change (EKF2: the estimated velocity "
-        "is partly consistent with the estimated position; velocity_error_std_m_s is then the independent rest)",
-        False)
-    latency_s: float = spec("s", "age of the estimate (the truth that long ago, extrapolated back linearly)", 0.0,
-                            min=0.0, max=0.5)
-    step_s: float = spec("s", "estimator output step (PX4 SIH: 0.004)", 0.004, min=0.0005, max=0.1)
-    reset_after_liftoff_s: float = spec("s", "an estimator reset (reset_counter + 1) this long after the first "
-                                        "lift-off; 0: none", 0.0, min=0.0, max=3600.0)
-    reset_position_jump_m: float = spec("m", "std of the position jump at a reset, per axis", 0.0, min=0.0,
-                                        max=100.0)
-    reset_counter_at_boot: int = spec("-", "ODOMETRY reset_counter before the first reset", 0, min=0, max=200)
-
-
-@dataclass(frozen=True, kw_only=True)
 class VehicleSettings:
-    """A quadrotor in PX4's quad-X layout (motor 1 front-right CCW, 2 rear-left CCW, 3 front-left CW,
-    4 rear-right CW). Gives both the simulated truth and, by default, the controller's nominal model."""
+    """The airframe of a vehicle file: a quadrotor in PX4's quad-X layout (motor 1 front-right CCW, 2 rear-left CCW,
+    3 front-left CW, 4 rear-right CW). What the controller reads for its nominal model and allocation, and the
+    simulated truth's rigid body. The keys of a vehicle file that only the simulator reads (SIMULATION_KEYS) are
+    declared by mock_autopilot.settings.SimVehicleSettings, which extends this class; `load_vehicle` leaves them
+    to it (`offboard check-config` and the mock validate them)."""
+    SIMULATION_KEYS: ClassVar[tuple[str, ...]] = (
+        "motor_time_constant_up_s", "motor_time_constant_down_s", "drag_n_s_m", "angular_drag_n_m_s", "inner_loop",
+        "position_loop", "estimator", "hover_thrust_param")
     name: str = spec("", "vehicle name")
     mass_kg: float = spec("kg", "take-off mass", min=0.05, max=200.0)
     inertia_kg_m2: Vec3 = spec("kg m^2", "principal moments of inertia Jxx, Jyy, Jzz (FRD)",
@@ -129,22 +46,8 @@ class VehicleSettings:
                                          min=0.1, max=1000.0)
     yaw_moment_per_thrust_m: float = spec("m", "rotor reaction torque per newton of thrust (km/kf)", 0.016,
                                           min=0.0, max=0.2)
-    motor_time_constant_up_s: float = spec("s", "first-order motor lag when spinning up", 0.0125,
-                                           min=0.0, max=1.0)
-    motor_time_constant_down_s: float = spec("s", "first-order motor lag when spinning down", 0.025,
-                                             min=0.0, max=1.0)
-    drag_n_s_m: Vec3 = spec("N/(m/s)", "linear aerodynamic drag per axis (FRD), F = -D (v - v_wind)",
-                            [0.2, 0.2, 0.4], min=0.0, max=100.0, shape=3)
-    angular_drag_n_m_s: Vec3 = spec("N m/(rad/s)", "linear rotational damping per axis (FRD)",
-                                    [0.002, 0.002, 0.003], min=0.0, max=10.0, shape=3)
     tilt_max_deg: float = spec("deg", "largest tilt the controller may ask for (MPC_TILTMAX_AIR)", 35.0,
                                min=1.0, max=89.0)
-    inner_loop: InnerLoopSettings = section(InnerLoopSettings, "PX4-like inner loops of the mock")
-    position_loop: PositionLoopSettings = section(PositionLoopSettings, "PX4-like position controller of the mock")
-    estimator: EstimatorSettings = section(EstimatorSettings, "the mock's model of the autopilot's state estimate")
-    hover_thrust_param: Optional[float] = spec("-", "the hover thrust the mock's autopilot reports (MPC_THR_HOVER); "
-                                               "default: the true one, mass g / full thrust", None, min=0.05,
-                                               max=0.9)
 
     @property
     def max_total_thrust_n(self) -> float:
@@ -260,51 +163,7 @@ class TrajectorySettings:
                           min=0.0, max=60.0)
 
 
-# --- disturbance ------------------------------------------------------------------------------------------------
-
-@dataclass(frozen=True, kw_only=True)
-class SinusoidSettings:
-    """Slowly varying lumped disturbance (paper style): offset + amplitude * sin(omega t + phase) per channel.
-    Channels: force north, east, down (N, world NED), torque roll, pitch, yaw (N m, body FRD)."""
-    offset: Vec6 = spec("N | N m", "constant part", [0, 0, 0, 0, 0, 0], min=-1e3, max=1e3, shape=6)
-    amplitude: Vec6 = spec("N | N m", "sinusoid amplitude", [0, 0, 0, 0, 0, 0], min=0.0, max=1e3, shape=6)
-    omega_rad_s: Vec6 = spec("rad/s", "sinusoid frequency", [0, 0, 0, 0, 0, 0], min=0.0, max=100.0, shape=6)
-    phase_rad: Vec6 = spec("rad", "sinusoid phase (pi/2 makes a cosine)", [0, 0, 0, 0, 0, 0],
-                           min=-10.0, max=10.0, shape=6)
-
-
-@dataclass(frozen=True, kw_only=True)
-class GustSettings:
-    """1-cosine gust: wind v(t) = peak/2 (1 - cos(2 pi (t - start)/duration)) along direction, NED."""
-    start_s: float = spec("s", "gust start", 10.0, min=0.0, max=1e5)
-    duration_s: float = spec("s", "gust length", 2.0, min=0.01, max=1e3)
-    peak_ned_m_s: Vec3 = spec("m/s", "peak wind velocity of the gust (NED)", [0.0, 0.0, 0.0],
-                              min=-50.0, max=50.0, shape=3)
-
-
-@dataclass(frozen=True, kw_only=True)
-class DrydenSettings:
-    """Dryden turbulence (MIL-F-8785C low-altitude form), seeded, added to the mean wind."""
-    enabled: bool = spec("", "turn on Dryden turbulence", False)
-    sigma_m_s: Vec3 = spec("m/s", "turbulence intensity per axis (NED)", [0.5, 0.5, 0.25], min=0.0, max=20.0,
-                           shape=3)
-    length_scale_m: Vec3 = spec("m", "turbulence length scale per axis", [200.0, 200.0, 50.0], min=1.0,
-                                max=1e4, shape=3)
-    airspeed_m_s: float = spec("m/s", "airspeed that sets the temporal frequency of the turbulence", 5.0,
-                               min=0.1, max=100.0)
-
-
-@dataclass(frozen=True, kw_only=True)
-class DisturbanceSettings:
-    """Everything the world does to the vehicle beyond the nominal model. Wind acts through the drag model."""
-    sinusoid: SinusoidSettings = section(SinusoidSettings, "paper-style slowly varying force/torque")
-    wind_ned_m_s: Vec3 = spec("m/s", "constant mean wind velocity (NED, where the air moves to)",
-                              [0.0, 0.0, 0.0], min=-50.0, max=50.0, shape=3)
-    gust: GustSettings = section(GustSettings, "1-cosine gust")
-    dryden: DrydenSettings = section(DrydenSettings, "Dryden turbulence")
-
-
-# --- scenario ---------------------------------------------------------------------------------------------------
+# --- model mismatch (a scenario section; the controller builder reads it) ------------------------------------------
 
 @dataclass(frozen=True, kw_only=True)
 class MismatchSettings:
@@ -315,57 +174,13 @@ class MismatchSettings:
                                      min=0.2, max=5.0)
 
 
-@dataclass(frozen=True, kw_only=True)
-class ScenarioFile:
-    """A simulated experiment: `offboard sim SCENARIO.yaml`. File references are relative to this file."""
-    vehicle: str = spec("", "vehicle file (configs/vehicles/*.yaml)")
-    controller: str = spec("", "controller file (configs/controllers/*.yaml)")
-    trajectory: TrajectorySettings = section(TrajectorySettings, "reference trajectory", default=False)
-    duration_s: float = spec("s", "length of the run", 30.0, min=0.0, max=3600.0, min_exclusive=True)
-    dt_s: float = spec("s", "controller period", 0.01, min=0.0, max=0.1, min_exclusive=True)
-    physics_dt_s: float = spec("s", "physics step of the simulated vehicle", 0.001, min=0.0, max=0.01,
-                               min_exclusive=True)
-    output: Literal["torque", "attitude", "rates"] = spec(
-        "", "torque: the unified 6-channel law into the rigid body; attitude: translational law + inner loop; "
-        "rates: translational law + our attitude P loop -> body rates into the inner rate loop", "torque")
-    rates_gain_per_s: Vec3 = spec("1/s", "attitude error -> body rate gain of the 'rates' output",
-                                  [8.0, 8.0, 4.0], min=0.0, max=100.0, min_exclusive=True, shape=3)
-    seed: int = spec("", "seed of every random process in the run", 1, min=0, max=2**32 - 1)
-    disturbance: DisturbanceSettings = section(DisturbanceSettings, "disturbances")
-    mismatch: MismatchSettings = section(MismatchSettings, "model mismatch")
-
-    def __post_init__(self) -> None:
-        if self.physics_dt_s > self.dt_s:
-            raise ValueError(f"physics_dt_s: {self.physics_dt_s:g} s must not exceed dt_s ({self.dt_s:g} s)")
-        ratio = self.dt_s / self.physics_dt_s
-        if abs(ratio - round(ratio)) > 1e-6:
-            raise ValueError(f"dt_s: {self.dt_s:g} s must be a whole multiple of physics_dt_s "
-                             f"({self.physics_dt_s:g} s)")
-
-
-@dataclass(frozen=True, kw_only=True)
-class Scenario:
-    """A scenario file with its vehicle and controller files loaded."""
-    path: Path
-    file: ScenarioFile
-    vehicle: VehicleSettings
-    controller: ControllerSettings
-
-
 def load_vehicle(path: str | Path) -> VehicleSettings:
-    return load_file(VehicleSettings, path)
+    """A vehicle file's airframe (the keys only the simulator reads are left to SimVehicleSettings)."""
+    return load_file(VehicleSettings, path, skip=VehicleSettings.SIMULATION_KEYS)
 
 
 def load_controller(path: str | Path) -> ControllerSettings:
     return load_file(ControllerSettings, path)
-
-
-def load_scenario(path: str | Path) -> Scenario:
-    """Load a scenario and the files it names; any error names the file and key at fault."""
-    sc = load_file(ScenarioFile, path)
-    vehicle = load_vehicle(referenced_file(path, "vehicle", sc.vehicle))
-    controller = load_controller(referenced_file(path, "controller", sc.controller))
-    return Scenario(path=Path(path), file=sc, vehicle=vehicle, controller=controller)
 
 
 # --- mission (offboard fly) ---------------------------------------------------------------------------------------
@@ -583,11 +398,8 @@ def load_mission(path: str | Path) -> Mission:
 
 
 __all__ = [
-    "ConfigError", "VehicleSettings", "InnerLoopSettings", "PositionLoopSettings", "ControllerSettings",
-    "ObserverSettings",
-    "AllocationSettings", "TrajectorySettings", "DisturbanceSettings", "SinusoidSettings", "GustSettings",
-    "DrydenSettings", "MismatchSettings", "ScenarioFile", "Scenario", "load_vehicle", "load_controller",
-    "load_scenario", "load_settings", "load_yaml", "Optional", "MissionSettings", "SafetySettings",
-    "TakeoffSettings", "StateCheckSettings", "LatencySettings", "LandingSettings", "TimeoutSettings",
-    "ArduPilotSettings", "Mission", "load_mission",
+    "ConfigError", "VehicleSettings", "ControllerSettings", "ObserverSettings", "LoopSettings", "AllocationSettings",
+    "TrajectorySettings", "MismatchSettings", "load_vehicle", "load_controller", "load_settings", "load_yaml",
+    "MissionSettings", "SafetySettings", "TakeoffSettings", "StateCheckSettings", "LatencySettings",
+    "LandingSettings", "TimeoutSettings", "ArduPilotSettings", "Mission", "load_mission",
 ]

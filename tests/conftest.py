@@ -16,7 +16,7 @@ def pytest_sessionstart(session) -> None:
     mock or an offboard process with a start-up timeout: later processes load them from the disk cache."""
     from mock_autopilot.plant import Plant
     from offboard.build import build_controller
-    from offboard.settings import load_scenario
+    from mock_autopilot.settings import load_scenario
 
     scenario = load_scenario(ROOT / "configs" / "scenarios" / "paper_spiral.yaml")
     Plant(scenario.vehicle)

@@ -3,15 +3,24 @@ from __future__ import annotations
 
 import argparse
 
-from ..config import ConfigError, describe, load_file, load_yaml
-from ..settings import ControllerSettings, MissionSettings, ScenarioFile, TrajectorySettings, VehicleSettings, \
-    load_controller, load_mission, load_scenario, load_vehicle
+from mock_autopilot.settings import ScenarioFile, SimVehicleSettings, load_scenario, load_sim_vehicle
 
-KINDS = {"scenario": load_scenario, "vehicle": load_vehicle, "controller": load_controller,
-         "trajectory": lambda path: load_file(TrajectorySettings, path), "mission": load_mission}
+from ..config import ConfigError, describe, load_file, load_yaml, referenced_file
+from ..settings import ControllerSettings, MissionSettings, TrajectorySettings, load_controller, load_mission
+
+
+def check_mission(path: str) -> None:
+    """A mission and the files it names; its vehicle file also with the keys only the simulator reads (the flight
+    itself reads the airframe)."""
+    mission = load_mission(path)
+    load_sim_vehicle(referenced_file(path, "vehicle", mission.file.vehicle))
+
+
+KINDS = {"scenario": load_scenario, "vehicle": load_sim_vehicle, "controller": load_controller,
+         "trajectory": lambda path: load_file(TrajectorySettings, path), "mission": check_mission}
 FOLDERS = {"scenarios": "scenario", "vehicles": "vehicle", "controllers": "controller",
            "trajectories": "trajectory", "missions": "mission"}
-REFERENCE = {"vehicle": VehicleSettings, "controller": ControllerSettings, "scenario": ScenarioFile,
+REFERENCE = {"vehicle": SimVehicleSettings, "controller": ControllerSettings, "scenario": ScenarioFile,
              "trajectory": TrajectorySettings, "mission": MissionSettings}
 
 

@@ -15,12 +15,14 @@ import tempfile
 import time
 from pathlib import Path
 
+from mock_autopilot.settings import load_scenario
+
 from .. import aio
 from ..paths import bundled_config
 from ..build import build_controller, build_trajectory, check_feasible
 from ..flight import FlightRunner
 from ..report import metrics, table, write_outputs
-from ..settings import Mission, MissionSettings, SafetySettings, load_scenario
+from ..settings import Mission, MissionSettings, SafetySettings
 from .preflight import output_dir, output_file
 from .report import series_from_log
 

@@ -5,10 +5,11 @@ import argparse
 import time
 from pathlib import Path
 
+from mock_autopilot.settings import load_scenario
+
 from ..build import LAWS
 from ..config import ConfigError
 from ..report import metrics, table, write_outputs
-from ..settings import load_scenario
 from .preflight import output_dir, output_file
 
 

@@ -9,9 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
+from mock_autopilot.settings import load_scenario
+
 from ..cluster import ClusterError, Job, Runner
 from ..config import ConfigError
-from ..settings import load_controller, load_scenario
+from ..settings import load_controller
 from ..sweep import METRICS, aggregate, sample, table, truth_and_model
 from .batch_cli import OneLineError, ProgressLine, add_batch_options, batch_options, number, prepare, write_json
 from .preflight import output_dir, output_file

@@ -15,10 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
+from mock_autopilot.settings import load_scenario
+
 from ..cluster import ClusterError, Job, Runner
 from ..build import build_trajectory, check_feasible
 from ..config import ConfigError
-from ..settings import load_controller, load_scenario
+from ..settings import load_controller
 from ..sweep import Samples, sample, truth_and_model
 from ..tune import (Constraints, Evaluation, ParameterSpace, controller_yaml, diverged_runs, evaluate, gains_of,
                     faster, margin_corners, round_gains)

@@ -13,11 +13,12 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 
 from mock_autopilot.faults import FaultSettings
+from mock_autopilot.settings import load_scenario
 from offboard.commands.demo import DEFAULT_SCENARIO, fly_on_mock
 from offboard.commands.fly import link_line, summary
 from offboard.flight_core import EXIT_HANDOVER, TRACK
 from offboard.flightlog import read_log
-from offboard.settings import load_mission, load_scenario
+from offboard.settings import load_mission
 
 from flight_helpers import ROOT, UdpRelay, lockstep_mock, start_runner, wait_until, write_mission
 

@@ -6,7 +6,7 @@ import asyncio
 
 from pymavlink.dialects.v20 import common as mav
 
-from offboard.settings import DisturbanceSettings, DrydenSettings, SinusoidSettings
+from mock_autopilot.settings import DisturbanceSettings, DrydenSettings, SinusoidSettings
 from mock_autopilot.server import MockAutopilot, MockOptions
 from mock_peer import Peer
 

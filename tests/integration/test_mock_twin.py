@@ -8,13 +8,14 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 
 from mock_autopilot.server import MockAutopilot, MockOptions
+from mock_autopilot.settings import load_sim_vehicle
 from offboard.commands.fly import fly_async, summary
-from offboard.settings import load_mission, load_vehicle
+from offboard.settings import load_mission
 
 from flight_helpers import ROOT, write_mission
 from mock_peer import Peer
 
-TWIN = load_vehicle(ROOT / "configs" / "vehicles" / "sih_quad.yaml")
+TWIN = load_sim_vehicle(ROOT / "configs" / "vehicles" / "sih_quad.yaml")
 
 
 async def test_twin_reports_px4s_hover_thrust_and_an_estimate():

@@ -11,8 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mock_autopilot.settings import load_sim_vehicle
 from offboard.commands.fly import fly_async, summary
-from offboard.settings import load_mission, load_vehicle
+from offboard.settings import load_mission
 from sitl_harness import ROOT, mission_variant
 
 pytestmark = pytest.mark.px4_sitl
@@ -28,7 +29,7 @@ async def _twin_rmse(mission_path, wind_n_m_s: float) -> list[float]:
     out = []
     for seed in SEEDS:
         opts = MockOptions(bind=("127.0.0.1", 0), remote=None, lockstep=True, autopilot="px4",
-                           vehicle=load_vehicle(TWIN), seed=seed, lockstep_grace_s=1.0,
+                           vehicle=load_sim_vehicle(TWIN), seed=seed, lockstep_grace_s=1.0,
                            scenario_path=WIND_SCENARIO if wind_n_m_s else None)
         mock = MockAutopilot(opts)
         await mock.start()

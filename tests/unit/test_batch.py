@@ -10,7 +10,7 @@ import pytest
 
 from mock_autopilot.batch import BatchParameters, run_batch
 from mock_autopilot.sim import run_scenario
-from offboard.settings import load_scenario
+from mock_autopilot.settings import load_scenario
 
 
 ROOT = Path(__file__).resolve().parents[2]

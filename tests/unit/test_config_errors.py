@@ -111,3 +111,37 @@ def test_mission_streams_off_names_real_unread_streams(tmp_path, names, words):
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(lines) == 1 and "m.yaml: streams_off: " in lines[0] and words in lines[0], \
         p.stderr
+
+
+def test_the_airframe_leaves_exactly_the_simulated_vehicles_keys_to_it():
+    """offboard.settings.VehicleSettings.SIMULATION_KEYS names what mock_autopilot.settings.SimVehicleSettings adds."""
+    from dataclasses import fields
+
+    from mock_autopilot.settings import SimVehicleSettings
+    from offboard.settings import VehicleSettings
+    added = [f.name for f in fields(SimVehicleSettings) if f.name not in {g.name for g in fields(VehicleSettings)}]
+    assert added == list(VehicleSettings.SIMULATION_KEYS)
+
+
+def test_a_mission_reads_the_airframe_and_check_config_also_the_simulated_keys(tmp_path):
+    from offboard.config import ConfigError
+    from offboard.settings import VehicleSettings, load_mission
+    vehicle = yaml.safe_load((ROOT / "configs/vehicles/x500.yaml").read_text())
+    vehicle["inner_loop"] = {"attitude_p": [6.5, 6.5]}               # the mock's key, wrong
+    (tmp_path / "v.yaml").write_text(yaml.safe_dump(vehicle))
+    mission = yaml.safe_load((ROOT / "configs/missions/spiral.yaml").read_text())
+    mission["vehicle"] = str(tmp_path / "v.yaml")
+    mission["controller"] = str((ROOT / "configs/missions" / mission["controller"]).resolve())
+    path = tmp_path / "m.yaml"
+    path.write_text(yaml.safe_dump(mission))
+    m = load_mission(path)                                           # the flight needs the airframe only
+    assert type(m.vehicle) is VehicleSettings and m.vehicle.mass_kg == vehicle["mass_kg"]
+    p = subprocess.run([sys.executable, "-m", "offboard", "check-config", "--kind", "mission", str(path)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=60)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1, p.stderr
+    assert "v.yaml: inner_loop.attitude_p: expected a list of 3 values" in lines[0], lines[0]
+    vehicle["mass_g"] = vehicle.pop("mass_kg")                        # a typo the flight must still refuse
+    (tmp_path / "v.yaml").write_text(yaml.safe_dump(vehicle))
+    with pytest.raises(ConfigError, match=r"v.yaml: mass_g: unknown key \(did you mean 'mass_kg'\?"):
+        load_mission(path)

@@ -6,10 +6,11 @@ import typing
 import yaml
 from hypothesis import HealthCheck, given, settings, strategies as st
 
+from mock_autopilot.settings import ScenarioFile, SimVehicleSettings
 from offboard.config import ConfigError, load_settings
-from offboard.settings import ControllerSettings, ScenarioFile, TrajectorySettings, VehicleSettings
+from offboard.settings import ControllerSettings, TrajectorySettings
 
-SCHEMAS = [VehicleSettings, ControllerSettings, TrajectorySettings, ScenarioFile]
+SCHEMAS = [SimVehicleSettings, ControllerSettings, TrajectorySettings, ScenarioFile]
 
 scalars = st.one_of(
     st.none(), st.booleans(), st.integers(min_value=-10**30, max_value=10**30),
@@ -67,7 +68,7 @@ def test_any_shape_at_top_level(cls, data):
 
 
 def test_shipped_files_survive_a_yaml_roundtrip():
-    for path, cls in (("configs/vehicles/x500.yaml", VehicleSettings),
+    for path, cls in (("configs/vehicles/x500.yaml", SimVehicleSettings),
                       ("configs/controllers/paper_smc.yaml", ControllerSettings)):
         data = yaml.safe_load(open(path).read())
         assert isinstance(load_settings(cls, data, path), cls)

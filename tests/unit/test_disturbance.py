@@ -8,7 +8,7 @@ import pytest
 
 from mock_autopilot.disturbance import (ConstantWind, Disturbances, DrydenWind, OneMinusCosineGust,
                                         SinusoidDisturbance)
-from offboard.settings import DisturbanceSettings, DrydenSettings, GustSettings, SinusoidSettings
+from mock_autopilot.settings import DisturbanceSettings, DrydenSettings, GustSettings, SinusoidSettings
 
 
 def test_sinusoid_channels():

@@ -9,7 +9,7 @@ import pytest
 
 from mock_autopilot.dynamics import QuadrotorDynamics
 from offboard.frames import GRAVITY_M_S2, quat_to_euler, quat_to_rotation
-from offboard.settings import load_vehicle
+from mock_autopilot.settings import load_sim_vehicle
 
 ROOT = Path(__file__).resolve().parents[2]
 DT = 0.001
@@ -17,7 +17,7 @@ DT = 0.001
 
 @pytest.fixture(scope="module")
 def x500():
-    return load_vehicle(ROOT / "configs/vehicles/x500.yaml")
+    return load_sim_vehicle(ROOT / "configs/vehicles/x500.yaml")
 
 
 def test_free_fall_matches_g(x500):

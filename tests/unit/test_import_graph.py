@@ -122,3 +122,11 @@ def test_the_checker_finds_a_cycle_hidden_behind_type_checking(tmp_path):
     assert cycles(graph) == [["pkg.a", "pkg.b", "pkg.c"]]
     (pkg / "c.py").write_text("def f():\n    import json\n")
     assert cycles(import_graph(tmp_path, ("pkg",))) == []
+
+
+def test_offboards_schemas_do_not_import_the_mock():
+    """The flight program loads its settings without the simulator; the mock's schemas extend offboard's."""
+    graph = import_graph()
+    for name in ("offboard.settings", "offboard.config", "offboard.build"):
+        assert not [d for d in graph[name] if d.startswith("mock_autopilot")], name
+    assert "offboard.settings" in graph["mock_autopilot.settings"]

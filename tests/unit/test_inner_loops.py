@@ -11,7 +11,7 @@ from mock_autopilot.control import (AttitudeController, Mixer, PositionControlle
                                     thrust_to_attitude)
 from mock_autopilot.dynamics import QuadrotorDynamics
 from offboard.frames import GRAVITY_M_S2, euler_to_quat, quat_to_euler, quat_to_rotation
-from offboard.settings import load_vehicle
+from mock_autopilot.settings import load_sim_vehicle
 
 ROOT = Path(__file__).resolve().parents[2]
 DT = 0.001
@@ -19,7 +19,7 @@ DT = 0.001
 
 @pytest.fixture(scope="module")
 def x500():
-    return load_vehicle(ROOT / "configs/vehicles/x500.yaml")
+    return load_sim_vehicle(ROOT / "configs/vehicles/x500.yaml")
 
 
 def _closed_loop(vehicle, q_sp, seconds, thrust_norm=None, start_q=None):

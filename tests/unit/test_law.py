@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from offboard.build import build_controller
-from offboard.settings import DisturbanceSettings, load_scenario
+from mock_autopilot.settings import DisturbanceSettings, load_scenario
 
 SCENARIO = "configs/scenarios/paper_spiral.yaml"
 

@@ -15,7 +15,7 @@ from offboard.control.observer import DisturbanceObserver
 from offboard.jit import COMPILED
 
 from compiled_helpers import uncompiled
-from offboard.settings import load_scenario
+from mock_autopilot.settings import load_scenario
 
 SCENARIO = "configs/scenarios/paper_spiral.yaml"
 KERNEL_MODULES = ("offboard.frames", "offboard.control.model", "offboard.control.allocation",

@@ -13,7 +13,7 @@ from offboard.build import build_controller
 from offboard.control.law import LoopModel, lag_step
 from offboard.control.types import Reference, VehicleState
 from offboard.frames import GRAVITY_M_S2, quat_to_rotation
-from offboard.settings import load_scenario
+from mock_autopilot.settings import load_scenario
 from offboard.trajectory import Entry, Lemniscate, Spiral, _Yaw
 
 SIH = "configs/scenarios/sih_spiral.yaml"

@@ -17,7 +17,7 @@ from mock_autopilot.plant import Plant
 from mock_autopilot.stats import Stats
 from mock_autopilot.streams import MSG_AQ, MSG_LPN, Streams
 from offboard.mavcodec import codec_for
-from offboard.settings import load_vehicle
+from mock_autopilot.settings import load_sim_vehicle
 
 ROOT = Path(__file__).resolve().parents[2]
 PEER = ("127.0.0.1", 14540)
@@ -34,7 +34,8 @@ class Rig:
         self.answers = 0
         self.batches: list[str] = []
         self.clock = SimClock()
-        self.plant = Plant(load_vehicle(ROOT / "configs/vehicles/x500.yaml"), None, position_ned_m=(1.0, 2.0, -5.0))
+        self.plant = Plant(load_sim_vehicle(ROOT / "configs/vehicles/x500.yaml"), None,
+                           position_ned_m=(1.0, 2.0, -5.0))
         pers = personality("px4")
         self.commander = Commander(self.plant, pers)
         self.mav = mav.MAVLink(None, 1, 1)

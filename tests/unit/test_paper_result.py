@@ -4,7 +4,7 @@ import pytest
 
 from mock_autopilot.sim import run_scenario
 from offboard.report import metrics
-from offboard.settings import load_scenario
+from mock_autopilot.settings import load_scenario
 
 SCENARIO = "configs/scenarios/paper_spiral.yaml"
 

@@ -10,14 +10,14 @@ import pytest
 from mock_autopilot.disturbance import DRY_X_STEPS, Disturbances
 from mock_autopilot.plant import Plant
 from offboard.frames import GRAVITY_M_S2, euler_to_quat, quat_to_euler
-from offboard.settings import DisturbanceSettings, DrydenSettings, SinusoidSettings, load_vehicle
+from mock_autopilot.settings import DisturbanceSettings, DrydenSettings, SinusoidSettings, load_sim_vehicle
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
 def x500():
-    return load_vehicle(ROOT / "configs/vehicles/x500.yaml")
+    return load_sim_vehicle(ROOT / "configs/vehicles/x500.yaml")
 
 
 def test_plant_integrates_at_1khz(x500):

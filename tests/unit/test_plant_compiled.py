@@ -15,8 +15,8 @@ from offboard.frames import euler_to_quat
 from offboard.jit import COMPILED
 
 from compiled_helpers import uncompiled
-from offboard.settings import (DisturbanceSettings, DrydenSettings, GustSettings, SinusoidSettings,
-                               load_vehicle)
+from mock_autopilot.settings import (DisturbanceSettings, DrydenSettings, GustSettings, SinusoidSettings,
+                                     load_sim_vehicle)
 
 ROOT = Path(__file__).resolve().parents[2]
 KERNEL_MODULES = ("offboard.frames", "mock_autopilot.control", "mock_autopilot.dynamics",
@@ -30,7 +30,7 @@ DISTURBANCE = DisturbanceSettings(
 
 @functools.lru_cache(maxsize=1)
 def vehicle():
-    return load_vehicle(ROOT / "configs/vehicles/x500.yaml")
+    return load_sim_vehicle(ROOT / "configs/vehicles/x500.yaml")
 
 
 def fly(on_step=None) -> np.ndarray:

@@ -17,11 +17,11 @@ import pytest
 from mock_autopilot.dynamics import X_ON_GROUND, X_POS_NED_M, X_QUAT
 from mock_autopilot.estimator import Estimator, is_modelled
 from mock_autopilot.replay import compare_chirp, compare_steps, euler_zyx, load_table
-from offboard.settings import load_vehicle
+from mock_autopilot.settings import load_sim_vehicle
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "tests" / "data" / "px4_sih"
-SIH = load_vehicle(ROOT / "configs" / "vehicles" / "sih_quad.yaml")
+SIH = load_sim_vehicle(ROOT / "configs" / "vehicles" / "sih_quad.yaml")
 AXIS = ("step_roll", "step_pitch", "step_yaw")
 SEEDS = (1, 2, 3, 4, 5)
 
@@ -138,7 +138,7 @@ def test_estimator_is_seeded_and_resets_once_after_liftoff():
 def test_default_vehicles_report_the_truth():
     """x500 / iris have no estimator block: nothing between the truth and the telemetry (earlier results hold)."""
     for name in ("x500", "iris"):
-        assert not is_modelled(load_vehicle(ROOT / "configs" / "vehicles" / f"{name}.yaml").estimator)
+        assert not is_modelled(load_sim_vehicle(ROOT / "configs" / "vehicles" / f"{name}.yaml").estimator)
     assert is_modelled(SIH.estimator)
 
 

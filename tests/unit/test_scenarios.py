@@ -5,7 +5,7 @@ file; only the observer differs)."""
 import pytest
 
 from offboard.report import metrics
-from offboard.settings import load_scenario
+from mock_autopilot.settings import load_scenario
 
 SCENARIOS = ["mismatch", "dryden_wind", "gust", "fast_spiral", "fast_lemniscate", "sih_spiral"]
 

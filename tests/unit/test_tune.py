@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from mock_autopilot.batch import BatchParameters, run_batch
-from offboard.settings import load_scenario
+from mock_autopilot.settings import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "configs/scenarios/paper_spiral.yaml"
