@@ -3,12 +3,9 @@ the TIMESYNC latency estimator of the flight layer."""
 import numpy as np
 import pytest
 
-from offboard.control.model import UnifiedModel
+from nominal_plant import D_TRUE, MODEL, euler_substep
 from offboard.control.observer import DisturbanceObserver
 from offboard.flight_core import LatencyEstimator
-
-MODEL = UnifiedModel(2.064, [0.0217, 0.0217, 0.040])
-D_TRUE = np.array([1.2, -0.8, 2.0, 0.02, -0.03, 0.05])
 
 
 def run_delayed_plant(observer, delay_s, n=120, dt=0.01, sub=20):
@@ -31,11 +28,7 @@ def run_delayed_plant(observer, delay_s, n=120, dt=0.01, sub=20):
         for i in range(sub):
             s = t + (i + 0.5) * dt / sub
             active = [uj for tj, uj in hist if tj <= s - delay_s + 1e-12][-1]
-            m = MODEL.mass_matrix(q)
-            c = MODEL.coriolis_matrix(q, q_dot)
-            q_ddot = np.linalg.solve(m, active + D_TRUE - c @ q_dot - MODEL.gravity_vector)
-            q_dot = q_dot + q_ddot * dt / sub
-            q = q + q_dot * dt / sub
+            q, q_dot = euler_substep(q, q_dot, active, D_TRUE, dt / sub)
     return np.array(errors)
 
 

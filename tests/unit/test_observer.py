@@ -4,11 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from offboard.control.model import UnifiedModel
+from nominal_plant import D_TRUE, MODEL, euler_substep
 from offboard.control.observer import DisturbanceObserver, decay_factor
-
-MODEL = UnifiedModel(2.064, [0.0217, 0.0217, 0.040])
-D_TRUE = np.array([1.2, -0.8, 2.0, 0.02, -0.03, 0.05])
 
 
 def run_nominal_plant(observer, n=200, dt=0.01, d=D_TRUE, use_acceleration=False):
@@ -25,11 +22,7 @@ def run_nominal_plant(observer, n=200, dt=0.01, d=D_TRUE, use_acceleration=False
         # integrate the nominal model finely over the step with u and d held
         sub = 50
         for _ in range(sub):
-            m = MODEL.mass_matrix(q)
-            c = MODEL.coriolis_matrix(q, q_dot)
-            q_ddot = np.linalg.solve(m, u + d - c @ q_dot - MODEL.gravity_vector)
-            q_dot = q_dot + q_ddot * dt / sub
-            q = q + q_dot * dt / sub
+            q, q_dot = euler_substep(q, q_dot, u, d, dt / sub)
     return np.array(errors)
 
 
