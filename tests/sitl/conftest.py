@@ -12,6 +12,26 @@ import pytest  # noqa: E402
 
 from sitl_harness import ROOT, Px4Flight, fly_px4, px4_build  # noqa: E402
 
+# The flights against real autopilots mostly wait on wall time: the suite runs them first, each autopilot's in one
+# xdist group (one worker: the session's shared PX4 flights stay shared, instance 0's ports are used by one test at
+# a time), while the other worker runs the CPU-bound tests (pyproject addopts `-n 2 --dist loadgroup`;
+# docs/performance.md#test-suite). PX4 and ArduPilot use disjoint ports and may fly at the same time.
+SITL_GROUPS = ("px4_sitl", "ardupilot_sitl")      # the markers, longest first
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    def group(item) -> int:
+        for rank, name in enumerate(SITL_GROUPS):
+            if item.get_closest_marker(name) is not None:
+                return rank
+        return len(SITL_GROUPS)
+
+    for item in items:
+        rank = group(item)
+        if rank < len(SITL_GROUPS):
+            item.add_marker(pytest.mark.xdist_group(SITL_GROUPS[rank]))
+    items.sort(key=group)                           # stable: the collection order within each part
+
 
 @pytest.fixture(scope="session")
 def px4_sih_flight(tmp_path_factory):
