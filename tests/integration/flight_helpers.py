@@ -41,6 +41,13 @@ def write_mission(tmp_path: Path, name: str = "mission.yaml", **overrides) -> Pa
     return path
 
 
+# Once the flight hands over to the autopilot's own Land, nothing answers the samples and the lockstep mock runs by
+# itself at `lockstep_idle_speed` x real time (clock.py 4.). For flights whose checks do not depend on that pace
+# (the landing hand-overs, the twin's RMSE): 8x instead of 1x, which takes ~4 s of wall clock off each such flight.
+# Not for the failsafe tests, which time the mock's free run against the offboard's wall-clock timeouts.
+FAST_IDLE_SPEED = 8.0
+
+
 def mock_options(autopilot: str = "px4", **kw) -> MockOptions:
     kw.setdefault("lockstep_grace_s", 1.0)   # see write_mission: tolerate scheduling hiccups on a loaded machine
     return MockOptions(bind=("127.0.0.1", 0), remote=None, lockstep=True, autopilot=autopilot,

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-from flight_helpers import LpnRewriter, UdpRelay, lockstep_mock, write_mission
+from flight_helpers import FAST_IDLE_SPEED, LpnRewriter, UdpRelay, lockstep_mock, write_mission
 
 from mock_autopilot.personality import Mode
 from offboard.commands.fly import fly_async, summary
@@ -70,7 +70,7 @@ async def test_a_landing_timeout_ends_in_the_autopilots_land(tmp_path):
     error, never our zero thrust)."""
     mission = load_mission(write_mission(tmp_path, landing={"timeout_s": 6.0}))
     said: list = []
-    async with lockstep_mock("px4") as mock:
+    async with lockstep_mock("px4", lockstep_idle_speed=FAST_IDLE_SPEED) as mock:
         cmd = mock.commander
         detector = cmd._low_thrust
         cmd._low_thrust = lambda: (cmd.mode is Mode.LAND or not cmd.armed) and detector()   # only its Land lands
@@ -89,7 +89,7 @@ async def _ardupilot_takeoff_flight(tmp_path):
     tmp_path.mkdir(parents=True, exist_ok=True)
     mission = load_mission(write_mission(tmp_path, landing={"mode": "descend_then_autopilot"}))
     said: list = []
-    async with lockstep_mock("ardupilot") as mock:
+    async with lockstep_mock("ardupilot", lockstep_idle_speed=FAST_IDLE_SPEED) as mock:
         mock.commander.params.set("GUID_OPTIONS", 2)
         res = await fly_async(mission, connect=f"udpout://127.0.0.1:{mock.port}", say=said.append,
                               install_signals=False)

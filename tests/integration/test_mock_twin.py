@@ -12,7 +12,7 @@ from mock_autopilot.settings import load_sim_vehicle
 from offboard.commands.fly import fly_async, summary
 from offboard.settings import load_mission
 
-from flight_helpers import ROOT, write_mission
+from flight_helpers import FAST_IDLE_SPEED, ROOT, write_mission
 from mock_peer import Peer
 
 TWIN = load_sim_vehicle(ROOT / "configs" / "vehicles" / "sih_quad.yaml")
@@ -47,7 +47,7 @@ async def _fly(tmp_path, seed: int, name: str):
         landing={"mode": "autopilot"},                        # as configs/missions/px4_sih.yaml
         log_path=str(tmp_path / f"{name}.csv")))
     mock = MockAutopilot(MockOptions(bind=("127.0.0.1", 0), remote=None, lockstep=True, vehicle=TWIN, seed=seed,
-                                     lockstep_grace_s=1.0))
+                                     lockstep_grace_s=1.0, lockstep_idle_speed=FAST_IDLE_SPEED))
     await mock.start()
     try:
         res = await fly_async(mission, connect=f"udpout://127.0.0.1:{mock.port}", say=lambda s: None,

@@ -28,8 +28,10 @@ async def _twin_rmse(mission_path, wind_n_m_s: float) -> list[float]:
     from mock_autopilot.server import MockAutopilot, MockOptions
     out = []
     for seed in SEEDS:
+        # the mission ends in PX4's own Land: the mock then runs by itself, at 8x real time (the RMSE is the
+        # tracking's; tests/integration/flight_helpers.FAST_IDLE_SPEED)
         opts = MockOptions(bind=("127.0.0.1", 0), remote=None, lockstep=True, autopilot="px4",
-                           vehicle=load_sim_vehicle(TWIN), seed=seed, lockstep_grace_s=1.0,
+                           vehicle=load_sim_vehicle(TWIN), seed=seed, lockstep_grace_s=1.0, lockstep_idle_speed=8.0,
                            scenario_path=WIND_SCENARIO if wind_n_m_s else None)
         mock = MockAutopilot(opts)
         await mock.start()

@@ -47,8 +47,11 @@ def test_sweep_local_cluster_equals_in_process(tmp_path, capsys):
 def cluster():
     from distributed import LocalCluster
     import logging
+    from offboard import jit
+    # workers started as offboard/cluster.py tells a user to start theirs: compiling as this process does (left
+    # uncompiled, their kernels ran ~70x slower: 30 of this module's 40 s)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=logging.ERROR) as c:
+                      silence_logs=logging.ERROR, env={"OFFBOARD_JIT": "1" if jit.COMPILED else "0"}) as c:
         yield c.scheduler_address
 
 
