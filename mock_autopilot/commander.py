@@ -577,11 +577,9 @@ class Commander:
 
     def _tick_takeoff(self, t_s: float) -> None:
         goal = self._goal
-        if goal is None:                  # nothing to climb to (set when the take-off starts)
-            return
         done = self._ramp_target(self.params["MPC_TKO_SPEED"])
         z = self.plant.dynamics.position_tuple[2]
-        if done and abs(z - goal[2]) < 0.15:
+        if done and goal is not None and abs(z - goal[2]) < 0.15:
             self.say(SEV_INFO, "Takeoff complete, Hold")
             self._switch(t_s, Mode.HOLD)
 
@@ -597,11 +595,11 @@ class Commander:
         self._ramp_target(self.params["MPC_LAND_SPEED"])
 
     def _tick_rtl(self, t_s: float) -> None:
-        if self._rtl_phase == 0 and self._goal is not None:
+        if self._rtl_phase == 0:
             goal = self._goal
             done = self._ramp_target(5.0)
             p = self.plant.dynamics.position_tuple
-            if done and math.hypot(p[0] - goal[0], p[1] - goal[1]) < 0.5:
+            if done and goal is not None and math.hypot(p[0] - goal[0], p[1] - goal[1]) < 0.5:
                 self._rtl_phase = 1
                 self._target = list(p)
                 self._goal = [p[0], p[1], p[2] + 1000.0]
