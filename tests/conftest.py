@@ -11,6 +11,20 @@ jit.configure(True)
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.hookimpl(tryfirst=True)
+def pytest_cmdline_main(config) -> None:
+    """The README's `python -m pytest -q` (no paths: the testpaths; what .ci/run runs) on two pytest-xdist workers
+    (`--dist loadgroup`): the real-autopilot flights, which mostly wait on wall time, overlap the CPU-bound tests
+    (tests/sitl/conftest.py groups them; docs/performance.md#test-suite). Given paths, `-n`, `--dist`, `--pdb`, or
+    without pytest-xdist installed: one process, as usual."""
+    opt = config.option
+    if (config.args_source is not pytest.Config.ArgsSource.TESTPATHS or hasattr(config, "workerinput")
+            or not config.pluginmanager.hasplugin("xdist") or getattr(opt, "numprocesses", None) is not None
+            or getattr(opt, "dist", "no") != "no" or config.getoption("usepdb", False) or opt.collectonly):
+        return
+    opt.numprocesses, opt.dist = 2, "loadgroup"
+
+
 def pytest_sessionstart(session) -> None:
     """Compile (first run after a source change: ~20 s) or load the numba kernels once, before any test starts a
     mock or an offboard process with a start-up timeout: later processes load them from the disk cache."""

@@ -14,8 +14,8 @@ from sitl_harness import ROOT, Px4Flight, fly_px4, px4_build  # noqa: E402
 
 # The flights against real autopilots mostly wait on wall time: the suite runs them first, each autopilot's in one
 # xdist group (one worker: the session's shared PX4 flights stay shared, instance 0's ports are used by one test at
-# a time), while the other worker runs the CPU-bound tests (pyproject addopts `-n 2 --dist loadgroup`;
-# docs/performance.md#test-suite). PX4 and ArduPilot use disjoint ports and may fly at the same time.
+# a time), while the other worker runs the CPU-bound tests (tests/conftest.py: `-n 2 --dist
+# loadgroup`; docs/performance.md#test-suite). PX4 and ArduPilot use disjoint ports and may fly at the same time.
 SITL_GROUPS = ("px4_sitl", "ardupilot_sitl")      # the markers, longest first
 
 
