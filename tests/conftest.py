@@ -18,11 +18,22 @@ def pytest_cmdline_main(config) -> None:
     (tests/sitl/conftest.py groups them; docs/performance.md#test-suite). Given paths, `-n`, `--dist`, `--pdb`, or
     without pytest-xdist installed: one process, as usual."""
     opt = config.option
-    if (config.args_source is not pytest.Config.ArgsSource.TESTPATHS or hasattr(config, "workerinput")
+    if hasattr(config, "workerinput"):
+        # a worker re-reads the command line, which does not say loadgroup: the controller tells it (below)
+        if config.workerinput.get("suite_loadgroup"):
+            opt.loadgroup = True
+        return
+    if (config.args_source is not pytest.Config.ArgsSource.TESTPATHS
             or not config.pluginmanager.hasplugin("xdist") or getattr(opt, "numprocesses", None) is not None
             or getattr(opt, "dist", "no") != "no" or config.getoption("usepdb", False) or opt.collectonly):
         return
     opt.numprocesses, opt.dist = 2, "loadgroup"
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node) -> None:
+    """pytest-xdist, before a worker starts: whether the tests run grouped (xdist_group) there."""
+    node.workerinput["suite_loadgroup"] = node.config.getoption("dist") == "loadgroup"
 
 
 def pytest_sessionstart(session) -> None:

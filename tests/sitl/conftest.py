@@ -2,6 +2,7 @@
 ARDUPILOT_SITL_BINARY name a build (see docs/sitl.md and sitl_harness.py)."""
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -31,6 +32,15 @@ def pytest_collection_modifyitems(config, items) -> None:
         if rank < len(SITL_GROUPS):
             item.add_marker(pytest.mark.xdist_group(SITL_GROUPS[rank]))
     items.sort(key=group)                           # stable: the collection order within each part
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _one_worker_per_autopilot(request) -> None:
+    """On xdist workers without loadgroup the tests here would share one autopilot's ports across workers (and fly
+    the shared flights twice): say so instead of failing in the middle of a flight."""
+    if os.environ.get("PYTEST_XDIST_WORKER") and not request.config.getoption("loadgroup", False):
+        pytest.fail("tests/sitl on several pytest-xdist workers need --dist loadgroup (each autopilot's tests on one "
+                    "worker; the whole suite sets it, tests/conftest.py)", pytrace=False)
 
 
 @pytest.fixture(scope="session")
