@@ -37,8 +37,8 @@ os.environ.setdefault("OFFBOARD_JIT", "1")   # benchmarks measure the compiled k
 
 from offboard.commands.fly import prepare  # noqa: E402
 from offboard.flight import FlightRunner  # noqa: E402
-from offboard.flight_core import TRACK, FlightCore  # noqa: E402
-from offboard.flightlog import FlightLog, read_log  # noqa: E402
+from offboard.flight.core import TRACK, FlightCore  # noqa: E402
+from offboard.flightlog import read_log  # noqa: E402
 from offboard.link.autopilots import SetpointEncoder, detect  # noqa: E402
 from offboard.settings import load_mission  # noqa: E402
 
@@ -104,28 +104,22 @@ def make_runner(tmp: Path):
     ctrl, traj, hover = prepare(mission)
     runner = FlightRunner(mission, ctrl, traj, mission.file.connect, mission.file.log_path, hover,
                           say=lambda s: None, install_signals=False)
-    stats = runner.link.stats
-
-    def send(msg) -> bool:
-        stats.tx_messages += 1
-        return True
-
-    runner.link.send = send
-    runner.autopilot = detect(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
-                                                                0, 0, 0, 3))
-    runner.target = (1, 1)
-    runner.encoder = SetpointEncoder(runner.autopilot, runner.target)
-    runner.core = core = FlightCore(mission, ctrl, runner.plan, hover)
-    runner.log = FlightLog(mission.file.log_path)
-    runner.plan.start_takeoff((0.0, 0.0, 0.0), 0.0)
-    core.enter(TRACK, 0.0)
+    tel, stream = runner.telemetry, runner.stream
+    tel.autopilot = detect(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+                                                             0, 0, 0, 3))
+    tel.target = (1, 1)
+    stream.start(FlightCore(mission, ctrl, runner.script.plan, hover), SetpointEncoder(tel.autopilot, tel.target))
+    tel.ready()
+    runner.recorder.open(mission.file.log_path)
+    runner.script.plan.start_takeoff((0.0, 0.0, 0.0), 0.0)
+    runner.core.enter(TRACK, 0.0)
     return runner, traj
 
 
 def run_once(tmp: Path, ticks: int, stream=None, check: bool = True) -> dict:
     runner, traj = make_runner(tmp)
     stream = stream if stream is not None else telemetry(ticks, traj)
-    ctrl = runner.controller
+    ctrl = runner.core.controller
     update = ctrl.update
     wall = time.perf_counter_ns
     ctrl_ns = [0]
@@ -139,12 +133,12 @@ def run_once(tmp: Path, ticks: int, stream=None, check: bool = True) -> dict:
 
     stats = runner.link.stats
 
-    def send(msg) -> bool:
+    def send(msg) -> bool:                   # the link's send: a counter (no packing, no socket)
         t_send[0] = wall()
         stats.tx_messages += 1
         return True
 
-    ctrl.update, runner.link.send = timed_update, send
+    ctrl.update, runner.stream.send = timed_update, send
     datagram = runner.link._datagram              # what the link's socket protocol calls for each datagram
     addr = ("127.0.0.1", 14580)
     clock = time.process_time_ns
@@ -158,8 +152,8 @@ def run_once(tmp: Path, ticks: int, stream=None, check: bool = True) -> dict:
         pre.append(t_send[0] - w0 - (ctrl_ns[0] - c0))
         post.append(w1 - t_send[0])
     total_ns = clock() - t0
-    runner.log.close()
-    n = runner.ticks
+    runner.recorder.close()
+    n = runner.stream.ticks
     if check:
         cols, _, cut = read_log(runner.log_path)
         if n != len(stream) or cut or len(cols["t_s"]) != n:

@@ -326,3 +326,69 @@ def _number(text: str) -> float:
 def track_rows(cols: dict, phases: Iterable[str]) -> np.ndarray:
     """Boolean mask of the rows that belong to the tracking phase."""
     return np.array([ph == "track" for ph in phases], dtype=bool)
+
+
+class FlightRecorder:
+    """The rows of one flight: each tick's log row (the file opened by `open`) and, in the tracking phase, its
+    tracking row for the summary metrics (`series`). `link_stats` (link counters) and `telemetry` (the mock's
+    disturbance, the bad-sample count) are read at each row."""
+
+    def __init__(self, law: str, output: str, link_stats, telemetry, t0_wall_s: float) -> None:
+        self.law, self.output, self.stats, self.telemetry, self.t0_wall_s = law, output, link_stats, telemetry, \
+            t0_wall_s
+        self.log: FlightLog | None = None
+        self._track = np.empty((1024, TRACK_COLUMNS))      # grown by doubling
+        self._n = 0
+        self._row = np.empty(len(NUMERIC_COLUMNS))          # the numeric columns of the last row
+
+    def open(self, path: str | Path) -> None:
+        self.log = FlightLog(path)
+
+    @property
+    def rows(self) -> int:
+        return self.log.rows if self.log is not None else 0
+
+    def tick(self, st, res, phase: str, t_track_s: float, wall_s: float, event: str = "") -> None:
+        """The row of a tick (core.TickResult `res` in `phase`) with the state sample `st`."""
+        ref, out = res.reference, res.out
+        k = -1
+        if phase == "track" and ref is not None and out is not None:
+            if self._n == len(self._track):
+                self._track = np.concatenate((self._track, np.empty_like(self._track)))
+            k, self._n = self._n, self._n + 1
+        log = self.log
+        if log is None and k < 0:
+            return
+        ls, tel = self.stats, self.telemetry
+        scalars = tick_scalars(
+            wall_s=wall_s - self.t0_wall_s, t_s=st.t_s, t_track_s=t_track_s if phase == "track" else NAN,
+            ref_yaw_rad=NAN if ref is None else ref.yaw_rad, u=_NAN6 if out is None else out.u_tuple,
+            d_hat=_NAN6 if out is None else out.d_hat_tuple, dist_force_ned_n=tel.dist_f,
+            dist_torque_frd_n_m=tel.dist_t, setpoint=_NAN11 if res.setpoint is None else res.setpoint.columns(),
+            link=(ls.rx_messages, ls.rx_bad, ls.rx_foreign, ls.rx_rejected, ls.tx_messages, ls.tx_errors),
+            bad_samples=tel.bad_samples)
+        state = (st.position_ned_m, st.velocity_ned_m_s, st.quaternion, st.rates_frd_rad_s)
+        refs = _NO_REFERENCE if ref is None else (ref.position_ned_m, ref.velocity_ned_m_s)
+        if log is None:
+            tick_values(self._row, *state, *refs, scalars, self._track, k)
+        else:
+            log.write_tick(self._row, state, refs, scalars, self._track, k, phase, self.law, self.output, event)
+
+    def series(self):
+        """The tracked part as a report.Series (None before tracking)."""
+        if not self._n:
+            return None
+        from .report import Series
+        ch = ((0, 1, 2, 3, 4, 5) if self.output == "torque" else (0, 1, 2)) if self.law == "smc_do" else ()
+        r = self._track[:self._n]
+        return Series(self.law, self.output, r[:, T_T].copy(), r[:, T_POS:T_POS + 3].copy(),
+                      r[:, T_REF:T_REF + 3].copy(), r[:, T_YAW].copy(), r[:, T_YAW_REF].copy(),
+                      r[:, T_D_TRUE:T_D_TRUE + 6].copy(), r[:, T_D_HAT:T_D_HAT + 6].copy(), ch)
+
+    def close(self) -> None:
+        if self.log is not None:
+            self.log.close()
+
+
+_NAN6, _NAN11 = (NAN,) * 6, (NAN,) * 11
+_NO_REFERENCE = (np.full(3, NAN), np.full(3, NAN))         # position, velocity of a row without a reference

@@ -22,7 +22,7 @@ from .. import aio
 from ..build import build_trajectory, check_feasible, check_geofence, mission_controller
 from ..config import ConfigError, resolve_path
 from ..flight import FlightResult, FlightRunner
-from ..flight_core import FLYING
+from ..flight.core import FLYING
 from ..link.transport import Endpoint, LinkError, parse_url
 from ..progress import Progress, json_safe, snapshot
 from ..report import metrics, table
@@ -109,9 +109,9 @@ def live_line(emit: Callable[[str], None], json_lines: bool = False, period_s: f
         d_hat = res.out.d_hat_tuple if res.out is not None and runner.ms.law == "smc_do" else None
         thrust = res.setpoint.thrust_norm if res.setpoint is not None else math.nan
         emit(progress.line(now, snapshot(st.t_s, core.phase, core.t_track, st.position_ned_m, ref,
-                                         core.plan.home_tuple, d_hat, thrust, runner.ticks,
-                                         ls.rx_bad + ls.rx_foreign + ls.rx_rejected, runner.bad_samples,
-                                         runner.latency.estimate_s)))
+                                         core.plan.home_tuple, d_hat, thrust, runner.stream.ticks,
+                                         ls.rx_bad + ls.rx_foreign + ls.rx_rejected, runner.telemetry.bad_samples,
+                                         runner.telemetry.latency.estimate_s)))
     return on_sample
 
 

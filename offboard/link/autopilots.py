@@ -17,6 +17,7 @@ offset).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -178,7 +179,7 @@ class SetpointEncoder:
 
     def __init__(self, autopilot: Autopilot, target: tuple[int, int]) -> None:
         self.autopilot, self.target = autopilot, target
-        self._messages: dict[str, object] = {}
+        self._messages: dict[str, Any] = {}
 
     def encode(self, sp: Setpoint, time_boot_ms: int):
         thrust = self.autopilot.thrust_to_wire(sp.thrust_norm)

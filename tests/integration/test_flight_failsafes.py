@@ -13,7 +13,7 @@ import sys
 
 from mock_autopilot.personality import Mode
 from offboard.commands.fly import fly_async
-from offboard.flight_core import EXIT_FAILED, EXIT_HANDOVER, EXIT_SIGINT
+from offboard.flight.core import EXIT_FAILED, EXIT_HANDOVER, EXIT_SIGINT
 from offboard.flightlog import read_log
 from offboard.settings import load_mission
 

@@ -16,7 +16,7 @@ from mock_autopilot.faults import FaultSettings
 from mock_autopilot.settings import load_scenario
 from offboard.commands.demo import DEFAULT_SCENARIO, fly_on_mock
 from offboard.commands.fly import link_line, summary
-from offboard.flight_core import EXIT_HANDOVER, TRACK
+from offboard.flight.core import EXIT_HANDOVER, TRACK
 from offboard.flightlog import read_log
 from offboard.settings import load_mission
 

@@ -9,7 +9,7 @@ from flight_helpers import FAST_IDLE_SPEED, LpnRewriter, UdpRelay, lockstep_mock
 
 from mock_autopilot.personality import Mode
 from offboard.commands.fly import fly_async, summary
-from offboard.flight_core import EXIT_FAILED, EXIT_OK
+from offboard.flight.core import EXIT_FAILED, EXIT_OK
 from offboard.flightlog import read_log
 from offboard.settings import load_mission
 
@@ -129,7 +129,7 @@ async def test_arming_refused_for_an_internal_error_says_what_to_do(tmp_path):
 
 
 def test_tilt_helper():
-    from offboard.flight import _tilt_deg
+    from offboard.flight.core import tilt_deg
     from offboard.frames import euler_to_quat
-    assert math.isclose(_tilt_deg(euler_to_quat(0.3, 0.0, 1.0)), math.degrees(0.3), rel_tol=1e-9)
-    assert math.isclose(_tilt_deg(euler_to_quat(0.0, 0.0, 2.0)), 0.0, abs_tol=1e-6)
+    assert math.isclose(tilt_deg(euler_to_quat(0.3, 0.0, 1.0)), math.degrees(0.3), rel_tol=1e-9)
+    assert math.isclose(tilt_deg(euler_to_quat(0.0, 0.0, 2.0)), 0.0, abs_tol=1e-6)

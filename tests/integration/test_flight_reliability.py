@@ -12,7 +12,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from mock_autopilot.personality import Mode
 from offboard.commands.fly import fly_async, load_signing, summary
-from offboard.flight_core import EXIT_FAILED, EXIT_HANDOVER, TRACK
+from offboard.flight.core import EXIT_FAILED, EXIT_HANDOVER, TRACK
 from offboard.flightlog import read_log
 from offboard.settings import load_mission
 

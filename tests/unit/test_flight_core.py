@@ -9,7 +9,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 
 from offboard.commands.fly import prepare
-from offboard.flight_core import (LAND, PRESTREAM, TAKEOFF, TOUCHDOWN, TRACK, FlightCore, StateAssembler,
+from offboard.flight.core import (LAND, PRESTREAM, TAKEOFF, TOUCHDOWN, TRACK, FlightCore, StateAssembler,
                                   StateCheck, check_limits, leg_speed)
 from offboard.flightlog import COLUMNS, NUMERIC_COLUMNS, FlightLog, read_log
 from offboard.frames import euler_to_quat
@@ -117,7 +117,7 @@ def test_leg_speed_limits_acceleration():
 def core():
     mission = load_mission(ROOT / "configs" / "missions" / "spiral.yaml")
     ctrl, traj, hover = prepare(mission)
-    from offboard.flight_core import FlightPlan
+    from offboard.flight.core import FlightPlan
     plan = FlightPlan(traj, mission.file.duration_s, mission.file.takeoff, mission.file.landing)
     return FlightCore(mission, ctrl, plan, hover)
 
@@ -436,7 +436,7 @@ def test_link_counts_bad_and_foreign_packets():
 
 def test_state_at_each_attitude_sample_carries_the_position_with_its_velocity():
     """tick_on: attitude: the state sample is at the attitude's time, the last position moved on by v dt."""
-    from offboard.flight_core import StateAssembler
+    from offboard.flight.core import StateAssembler
     sa = StateAssembler()
     sa.attitude(1000, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     assert sa.at_attitude() is None                                    # no position yet

@@ -5,7 +5,7 @@ import pytest
 
 from nominal_plant import D_TRUE, MODEL, euler_substep
 from offboard.control.observer import DisturbanceObserver
-from offboard.flight_core import LatencyEstimator
+from offboard.flight.core import LatencyEstimator
 
 
 def run_delayed_plant(observer, delay_s, n=120, dt=0.01, sub=20):

@@ -1,10 +1,10 @@
-"""The pure flight logic (no sockets, clocks, files, asyncio or MAVLink; the runner in flight.py feeds it).
+"""The pure flight logic (no sockets, clocks, files, asyncio or MAVLink; the setpoint stream feeds it).
 
 `StateAssembler` (telemetry messages -> VehicleState in autopilot time), `StateCheck` (plausibility of each
 sample), `LatencyEstimator` (TIMESYNC replies -> link latency), `check_limits` (geofence, tilt, minimum altitude),
 `leg_speed` + `FlightPlan` (the reference of each phase) and `FlightCore` (one tick: phase bookkeeping, reference,
 controller, the wire-neutral `Setpoint` to send -> `TickResult`; link/autopilots encodes it); the phase names
-and the program's exit codes.
+the program's exit codes and `FlightError`.
 
 The controller (and its observer) is held at zero below the lift-off height outside tracking, so it never learns
 the ground reaction.
@@ -18,14 +18,14 @@ from typing import Optional
 
 import numpy as np
 
-from .control.allocation import attitude_to_rates
-from .control.law import SlidingModeController
-from .control.types import ControlOutput, Reference, Setpoint, VehicleState
-from .frames import euler_to_quat, quat_multiply_tuple, quat_to_euler_tuple, wrap_pi
-from .jit import njit
-from .link.autopilots import LANDED_ON_GROUND
-from .settings import Mission
-from .trajectory import Sample, Waypoints, min_jerk, reference
+from ..control.allocation import attitude_to_rates
+from ..control.law import SlidingModeController
+from ..control.types import ControlOutput, Reference, Setpoint, VehicleState
+from ..frames import euler_to_quat, quat_multiply_tuple, quat_to_euler_tuple, wrap_pi
+from ..jit import njit
+from ..link.autopilots import LANDED_ON_GROUND
+from ..settings import Mission
+from ..trajectory import Sample, Waypoints, min_jerk, reference
 
 # phases; the ones in which we stream setpoints:
 PRESTREAM, TAKEOFF, TRACK, LAND, TOUCHDOWN = "prestream", "takeoff", "track", "land", "touchdown"
@@ -36,6 +36,16 @@ STREAMING = (PRESTREAM, AP_TAKEOFF, TAKEOFF, TRACK, LAND, TOUCHDOWN)
 FLYING = (TAKEOFF, TRACK, LAND)
 
 EXIT_OK, EXIT_FAILED, EXIT_HANDOVER, EXIT_SIGINT, EXIT_SIGTERM = 0, 1, 3, 130, 143
+
+
+class FlightError(RuntimeError):
+    """A step of the flight failed; the message is one line for the user, `code` the exit code."""
+
+    def __init__(self, message: str, code: int = EXIT_FAILED) -> None:
+        super().__init__(message)
+        self.code = code
+
+
 ATTITUDE_MATCH_S = 0.05           # attitude sample used with a position sample at most this far apart
 _ATTITUDE_MATCH_MS = ATTITUDE_MATCH_S * 1000
 
@@ -266,6 +276,12 @@ class LatencyEstimator:
         return self.estimate_s
 
 
+def tilt_deg(q) -> float:
+    """Angle between body z and world z (deg) of a unit quaternion (w, x, y, z)."""
+    _, x, y, _ = q.tolist() if isinstance(q, np.ndarray) else q
+    return math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y)))))
+
+
 def check_limits(state: VehicleState, home_ned, safety, phase: str) -> Optional[str]:
     """The first safety limit the state breaks (a one-line reason), or None. (Scalar math: it runs every tick.)"""
     px, py, pz = state.position_ned_m.tolist()
@@ -276,8 +292,7 @@ def check_limits(state: VehicleState, home_ned, safety, phase: str) -> Optional[
         return f"geofence: {horiz:.1f} m from the take-off point (limit {safety.geofence_radius_m:g} m)"
     if height > safety.geofence_max_altitude_m:
         return f"geofence: {height:.1f} m above the take-off point (limit {safety.geofence_max_altitude_m:g} m)"
-    _, x, y, _ = state.quaternion.tolist()
-    tilt = math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y)))))  # body z from world z
+    tilt = tilt_deg(state.quaternion)
     if tilt > safety.tilt_limit_deg:
         return f"tilt {tilt:.0f} deg exceeds the limit of {safety.tilt_limit_deg:g} deg"
     if phase == TRACK and height < safety.min_altitude_m:
