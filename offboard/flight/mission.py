@@ -73,8 +73,8 @@ class MissionScript:
                 poke.cancel()
         self.say(f"offboard: found {ap.name} (system {tel.target[0]}), mode {tel.mode_name()}")
         self.stream.core = FlightCore(self.mission, self.controller, self.plan, self.hover_thrust)
-        first_sample = self.stream.event(FIRST_SAMPLE)
         tel.ready()        # a state sample that came before the core: answer it now (a lockstep autopilot waits)
+        first_sample = self.stream.event(FIRST_SAMPLE)
         rate = ms.loop_rate_hz
         for msg_id, hz in ((mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, rate),
                            (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, rate),
