@@ -189,8 +189,13 @@ class MissionScript:
             elif "(" not in text:
                 text += " (no reason given: see the autopilot's pre-arm messages, e.g. in QGroundControl)"
             raise FlightError(text) from None
-        self.supervisor.we_armed = True       # from the request on: a lost ACK may still have armed it
+        sup, tel = self.supervisor, self.telemetry
+        sup.we_armed = True
+        # the next HEARTBEAT may have been built before the arming (a lockstep mock packs an instant's streams
+        # before it reads what we sent at it): "disarmed" counts from the one after it, or from the armed one on
+        sup.disarm_evidence_after = tel.heartbeats + 1
         await self.protocol.wait_heartbeat(lambda m: m.base_mode & _ARMED, "arming", self.ms.timeouts.mode_s)
+        sup.disarm_evidence_after = tel.heartbeats     # the armed one
 
     async def _autopilot_takeoff(self, home_ned: np.ndarray) -> VehicleState:
         """ArduPilot: NAV_TAKEOFF in GUIDED to the trajectory's start altitude; returns the state once the
@@ -255,7 +260,7 @@ class MissionScript:
         deadline = self.clock() + ms.landing.timeout_s
         last_exc: FlightError | None = None
         while self.clock() < deadline:
-            if not tel.armed:
+            if not self.supervisor.armed():
                 return
             try:
                 await proto.command(tel.autopilot.disarm(), "disarming")
@@ -306,7 +311,7 @@ class MissionScript:
         orig, tel = self.guid_options_orig, self.telemetry
         if orig is None or tel.autopilot is None:
             return
-        if tel.armed and tel.autopilot.in_offboard(tel.custom_mode):
+        if self.supervisor.armed() and tel.autopilot.in_offboard(tel.custom_mode):
             self.say(f"offboard: warning: GUID_OPTIONS left at {orig | 8} (still armed in GUIDED); set it back to "
                      f"{orig} after landing")
             return

@@ -133,17 +133,17 @@ class FlightRunner:
                     message = await sup.land_after_signal(message)
                 elif code == EXIT_HANDOVER:
                     message = await sup.watch_after_handover(message)
-                elif tel.armed and sup.we_armed:
+                elif sup.we_armed and sup.armed():
                     message = await sup.land_after_failure(message)
             except Exception as exc:      # a bug: still hand over (asking for Land in the air) and close the log
                 code, message = EXIT_FAILED, f"internal error: {exc!r}"
                 import traceback
                 traceback.print_exc()
-                if tel.armed and sup.we_armed:
+                if sup.we_armed and sup.armed():
                     message = await sup.land_after_failure(message)
                 else:
                     sup.handover(message, EXIT_FAILED)
-            if sup.we_armed and not tel.armed and tel.last_state is not None:
+            if sup.we_armed and not sup.armed() and tel.last_state is not None:
                 code, message = await script.after_disarm(code, message)
             if script.guid_options_orig is not None:
                 await script.restore_guid_options()

@@ -17,7 +17,8 @@ from typing import Callable, Optional
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from .core import DONE, EXIT_HANDOVER, EXIT_SIGINT, EXIT_SIGTERM, HANDOVER, STREAMING, FlightError, TickResult
+from .core import AP_TAKEOFF, DONE, EXIT_HANDOVER, EXIT_SIGINT, EXIT_SIGTERM, HANDOVER, STREAMING, FlightError, \
+    TickResult
 from .protocol import Protocol
 from .stream import SetpointStream
 from .telemetry import Telemetry
@@ -33,8 +34,16 @@ class Supervisor:
         self.handover_reason: Optional[str] = None
         self.offboard_seen = False           # the HEARTBEAT has confirmed OFFBOARD/GUIDED since we asked for it
         self.we_armed = False                # we armed the vehicle (so we land it on a failure)
+        self.disarm_evidence_after = 0       # after arming: a disarmed HEARTBEAT counts from the one after this
         self.land_requested = False          # the autopilot was asked to Land (after a failure too)
         self.record: Callable[..., None] = lambda st, res, event="": None     # a log row (set by the runner)
+
+    def armed(self) -> bool:
+        """Armed, by the autopilot's HEARTBEAT; once we asked it to arm, "disarmed" counts only from a HEARTBEAT
+        that cannot predate the arming (`disarm_evidence_after`): a hand-over can come before the HEARTBEAT that
+        confirms the arming, and the one before it still says disarmed."""
+        tel = self.telemetry
+        return tel.armed or (self.we_armed and tel.heartbeats <= self.disarm_evidence_after)
 
     def _stop_streaming(self) -> None:
         """Our setpoints stop now (the phase HANDOVER), nothing queued goes out, the controller starts afresh."""
@@ -80,7 +89,7 @@ class Supervisor:
         if core is None:
             return
         if core.phase == HANDOVER and changed:
-            self.event(f"autopilot: {tel.mode_name()}, {'armed' if tel.armed else 'disarmed'}")
+            self.event(f"autopilot: {tel.mode_name()}, {'armed' if self.armed() else 'disarmed'}")
         if self.offboard_seen and not tel.autopilot.in_offboard(m.custom_mode) and core.phase in STREAMING:
             self.handover(f"the autopilot is now in {tel.mode_name()} (pilot or failsafe took over); our setpoints "
                           f"stopped", EXIT_HANDOVER)
@@ -98,8 +107,9 @@ class Supervisor:
         sf, tel = self.ms.safety, self.telemetry
         while True:
             await asyncio.sleep(0.02)
-            if not self.stream.streaming:
-                continue
+            core = self.stream.core
+            if core is None or core.phase not in STREAMING or core.phase == AP_TAKEOFF:
+                continue                     # the autopilot's own take-off: none of our setpoints to stop
             now = self.clock()
             age = now - tel.last_sample_wall
             if age > sf.telemetry_timeout_s:
@@ -157,9 +167,9 @@ class Supervisor:
 
     async def _disarmed_within(self, limit_s: float) -> bool:
         t_end = self.clock() + limit_s
-        while self.telemetry.armed and self.clock() < t_end:
+        while self.armed() and self.clock() < t_end:
             await asyncio.sleep(0.05)
-        return not self.telemetry.armed
+        return not self.armed()
 
     async def land_after_failure(self, message: str) -> str:
         """A step failed while armed: stop our setpoints, ask the autopilot to Land (once) and wait until it has
@@ -185,7 +195,7 @@ class Supervisor:
     async def land_after_signal(self, message: str) -> str:
         """Ctrl-C / SIGTERM: if flying, ask the autopilot to Land and wait until it has disarmed."""
         tel = self.telemetry
-        if self.stream.core is None or tel.autopilot is None or not tel.armed:
+        if self.stream.core is None or tel.autopilot is None or not self.armed():
             return message.replace(": landing", ": stopped (not flying)")
         self.abort = asyncio.get_running_loop().create_future()   # a second signal aborts the wait
         self.say("offboard: interrupted in flight: commanding Land and waiting for the vehicle to disarm "

@@ -123,12 +123,13 @@ class Telemetry:
         """False for a sample not newer than the newest one (duplicated or reordered on the way)."""
         last = self._last_sample_t
         if last is not None and t_s <= last:
-            if t_s == last and not self.answered and self.streaming():
-                return True                      # re-sent while we were connecting (not answered yet): take it
-            self.stale_samples += 1              # never answer a sample twice, nor an older one (lockstep rule)
-            return False
-        self._last_sample_t = t_s
-        self.answered = False
+            if not (t_s == last and not self.answered and self.streaming()):
+                self.stale_samples += 1          # never answer a sample twice, nor an older one (lockstep rule)
+                return False
+            # else re-sent while we were connecting (not answered yet): take it
+        else:
+            self._last_sample_t = t_s
+            self.answered = False
         self.last_sample_wall = self.clock()
         return True
 

@@ -85,29 +85,19 @@ async def test_a_landing_timeout_ends_in_the_autopilots_land(tmp_path):
     assert "touchdown" not in phases and all(th > 0.0 for th, ph in zip(cols["sp_thrust"], phases) if ph == "land")
 
 
-async def _ardupilot_takeoff_flight(tmp_path):
-    tmp_path.mkdir(parents=True, exist_ok=True)
-    mission = load_mission(write_mission(tmp_path, landing={"mode": "descend_then_autopilot"}))
+async def test_ardupilot_takes_off_with_nav_takeoff_lands_in_land_and_restores_guid_options(tmp_path):
+    # telemetry_timeout_s below the ~1.9 s of wall time the lockstep mock stands still at the start of the
+    # autopilot's own take-off (we answer no samples then): the wall-clock watchdog must not hand over in that
+    # phase (it did under load with the 2 s of write_mission, and the flight then returned with the mock armed)
+    mission = load_mission(write_mission(tmp_path, landing={"mode": "descend_then_autopilot"},
+                                         safety={"telemetry_timeout_s": 1.5}))
     said: list = []
     async with lockstep_mock("ardupilot", lockstep_idle_speed=FAST_IDLE_SPEED) as mock:
         mock.commander.params.set("GUID_OPTIONS", 2)
         res = await fly_async(mission, connect=f"udpout://127.0.0.1:{mock.port}", say=said.append,
                               install_signals=False)
-        armed, mode = mock.commander.armed, mock.commander.mode
-        guid_options = int(mock.commander.params["GUID_OPTIONS"])
-    return res, said, armed, mode, guid_options
-
-
-async def test_ardupilot_takes_off_with_nav_takeoff_lands_in_land_and_restores_guid_options(tmp_path):
-    # One full CI run (of four) found the mock still armed when the flight returned; not reproduced in isolation,
-    # with a CPU burner or from a cold kernel cache. Until that race is found, a second flight on a fresh mock
-    # decides, and the first one's diagnostics are printed: a consistently broken landing still fails.
-    res, said, armed, mode, guid_options = await _ardupilot_takeoff_flight(tmp_path / "1")
-    if armed or mode is not Mode.LAND or res.code != EXIT_OK:
-        print(f"first flight: armed {armed}, mode {mode}, code {res.code}, {res.message}; {said[-8:]}")
-        res, said, armed, mode, guid_options = await _ardupilot_takeoff_flight(tmp_path / "2")
-    assert not armed and mode is Mode.LAND, (res.code, res.message, said[-8:])
-    assert guid_options == 2
+        assert not mock.commander.armed and mock.commander.mode is Mode.LAND, (res.code, res.message, said[-8:])
+        assert int(mock.commander.params["GUID_OPTIONS"]) == 2
     assert res.code == EXIT_OK, (res.message, said[-8:])
     assert any("the autopilot takes off to" in s for s in said)
     assert any("hover thrust" in s and "MOT_THST_HOVER" in s for s in said)

@@ -261,3 +261,21 @@ def test_supervisor_hands_over_on_mode_switch_gap_and_stale_telemetry(mission, t
         assert "telemetry lost: no state sample for" in str(sup.abort.result())
     finally:
         loop.close()
+
+
+def test_supervisor_takes_disarmed_only_from_a_heartbeat_after_the_arming(mission, tel):
+    """A hand-over between our arm request and the HEARTBEAT that confirms it: the last HEARTBEAT still says
+    disarmed, and so may the next one (built before the arming); neither makes the vehicle disarmed."""
+    stream, sent = _stream(mission, tel)
+    sup = Supervisor(mission.file, tel, stream, Protocol(sent.append, tel, _Timeouts()), sent.append)
+    assert not sup.armed()                                    # before we asked: the telemetry's word
+    sup.we_armed, sup.disarm_evidence_after = True, tel.heartbeats + 1       # what MissionScript._arm sets
+    tel.feed(_heartbeat(PX4_OFFBOARD))                        # built before the arming
+    assert sup.armed()
+    tel.feed(_heartbeat(PX4_OFFBOARD))                        # after it: disarmed means disarmed
+    assert not sup.armed()
+    tel.feed(_heartbeat(PX4_OFFBOARD, armed=True))          # the arming confirmed
+    sup.disarm_evidence_after = tel.heartbeats
+    assert sup.armed()
+    tel.feed(_heartbeat(PX4_HOLD))
+    assert not sup.armed()
