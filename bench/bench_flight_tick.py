@@ -112,14 +112,14 @@ def make_runner(tmp: Path):
     tel.ready()
     runner.recorder.open(mission.file.log_path)
     runner.script.plan.start_takeoff((0.0, 0.0, 0.0), 0.0)
-    runner.core.enter(TRACK, 0.0)
+    runner.stream.core.enter(TRACK, 0.0)
     return runner, traj
 
 
 def run_once(tmp: Path, ticks: int, stream=None, check: bool = True) -> dict:
     runner, traj = make_runner(tmp)
     stream = stream if stream is not None else telemetry(ticks, traj)
-    ctrl = runner.core.controller
+    ctrl = runner.stream.core.controller
     update = ctrl.update
     wall = time.perf_counter_ns
     ctrl_ns = [0]

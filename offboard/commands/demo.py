@@ -102,7 +102,7 @@ def _still_flying(law: str, period_s: float = 10.0):
         now = time.monotonic()
         if now - last[0] >= period_s:
             last[0] = now
-            core = runner.core
+            core = runner.stream.core
             print(f"  {law}: {core.phase if core is not None else 'starting'}, {state.t_s:.1f} s of simulated "
                   f"time", flush=True)
     return on_sample

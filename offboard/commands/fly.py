@@ -101,7 +101,7 @@ def live_line(emit: Callable[[str], None], json_lines: bool = False, period_s: f
 
     def on_sample(runner, st, res) -> None:
         now = clock()
-        core = runner.core
+        core = runner.stream.core
         if not progress.due(now) or core is None or core.phase not in FLYING:
             return
         ls = runner.link.stats

@@ -72,10 +72,6 @@ class FlightRunner:
         quat_to_euler_tuple(1.0, 0.0, 0.0, 0.0)
         self.recorder = FlightRecorder(ms.law, ms.output, self.link.stats, tel, time.monotonic())
 
-    # what the hooks and tests read
-    core = property(lambda self: self.stream.core)
-    last_state = property(lambda self: self.telemetry.last_state)
-
     def _found(self, autopilot, error) -> None:
         if autopilot is not None:
             self.link.lock_peer(*self.telemetry.target)

@@ -74,7 +74,7 @@ async def test_fuzz_100k_datagrams_mid_flight(tmp_path):
         relay = await UdpRelay(("127.0.0.1", mock.port)).start()
         try:
             runner, task = start_runner(mission, f"udpout://127.0.0.1:{relay.port}")
-            await wait_until(lambda: runner.core is not None and runner.core.phase == TRACK, 15, "tracking")
+            await wait_until(lambda: getattr(runner.stream.core, "phase", None) == TRACK, 15, "tracking")
             st = runner.link.stats
             sent = 0
             t0 = time.monotonic()
@@ -84,7 +84,7 @@ async def test_fuzz_100k_datagrams_mid_flight(tmp_path):
                     sent += 1
                 await asyncio.sleep(0)
                 assert not task.done(), (sent, task.result().message)
-            phase_after = runner.core.phase
+            phase_after = runner.stream.core.phase
             print(f"fuzz: {N_FUZZ} datagrams in {time.monotonic() - t0:.1f} s mid-flight "
                   f"({N_FUZZ / (time.monotonic() - t0):.0f}/s)")
             res = await asyncio.wait_for(task, 60)
@@ -141,7 +141,7 @@ async def test_blackout_autopilot_failsafe_lands_and_we_exit_nonzero(tmp_path):
         mock.commander.params.set("COM_FAIL_ACT_T", 1.0)
         runner, task = start_runner(mission, f"udpout://127.0.0.1:{mock.port}")
         await wait_until(lambda: mock.t_s > start_s - 0.5, 20, "the mock near the blackout")
-        assert runner.core.phase == TRACK
+        assert runner.stream.core.phase == TRACK
         res = await asyncio.wait_for(task, 40)
         assert not mock.commander.armed and not mock.commander.in_air
         ev = [t for t, text in mock.commander.events if text.startswith("Failsafe activated")]

@@ -66,14 +66,14 @@ async def test_forged_sender_is_ignored_and_counted(tmp_path):
         forger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         forger.bind(("127.0.0.1", 0))
         try:
-            await wait_until(lambda: runner.core is not None and runner.core.phase == TRACK, 15, "tracking")
+            await wait_until(lambda: getattr(runner.stream.core, "phase", None) == TRACK, 15, "tracking")
             target = ("127.0.0.1", runner.link.local_port)
             sent = 0
             land = (4 << 16) | (6 << 24)
             for sysid, compid in ((2, 1), (1, 2), (1, 1)):
                 m = mav.MAVLink(None, sysid, compid)
                 for _ in range(50):
-                    t_ms = int(runner.last_state.t_s * 1000) + 1
+                    t_ms = int(runner.telemetry.last_state.t_s * 1000) + 1
                     forger.sendto(mav.MAVLink_local_position_ned_message(t_ms, 50.0, 50.0, -20.0, 9, 9, 9
                                                                          ).pack(m), target)
                     forger.sendto(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4,
@@ -111,8 +111,8 @@ async def test_single_nan_sample_is_bridged(tmp_path):
         try:
             said = []
             runner, task = start_runner(mission, f"udpout://127.0.0.1:{relay.port}", say=said.append)
-            await wait_until(lambda: runner.core is not None and runner.core.phase == TRACK, 15, "tracking")
-            state["target"] = int(runner.last_state.t_s * 1000) + 200
+            await wait_until(lambda: getattr(runner.stream.core, "phase", None) == TRACK, 15, "tracking")
+            state["target"] = int(runner.telemetry.last_state.t_s * 1000) + 200
             res = await asyncio.wait_for(task, 30)
         finally:
             relay.close()
@@ -144,8 +144,8 @@ async def test_position_jump_holds_then_hands_over(tmp_path):
         relay = await UdpRelay(("127.0.0.1", mock.port), mutate=LpnRewriter(change)).start()
         try:
             runner, task = start_runner(mission, f"udpout://127.0.0.1:{relay.port}")
-            await wait_until(lambda: runner.core is not None and runner.core.phase == TRACK, 15, "tracking")
-            state["t0"] = int(runner.last_state.t_s * 1000) + 100
+            await wait_until(lambda: getattr(runner.stream.core, "phase", None) == TRACK, 15, "tracking")
+            state["t0"] = int(runner.telemetry.last_state.t_s * 1000) + 100
             res = await asyncio.wait_for(task, 30)
             await wait_until(lambda: mock.commander.mode is Mode.HOLD, 5, "offboard-loss failsafe (Hold)")
             assert mock.commander.armed and altitude_m(mock) > 0.5
