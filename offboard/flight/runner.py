@@ -60,7 +60,7 @@ class FlightRunner:
         self.supervisor = sup = Supervisor(ms, tel, stream, proto, self.link.send)
         plan = FlightPlan(trajectory, ms.duration_s, ms.takeoff, ms.landing)
         self.script = MissionScript(mission, controller, plan, hover_thrust, tel, proto, stream, sup,
-                                             self.endpoint, self._link_hint)
+                                    self.endpoint, self._link_hint)
         tel.on_found, tel.on_reply, tel.on_latency = self._found, proto.reply, stream.set_latency
         tel.on_state, tel.on_bad_sample, tel.on_gap = stream.state, stream.bad_sample, sup.gap
         tel.on_heartbeat = self._heartbeat
