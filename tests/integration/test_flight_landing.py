@@ -86,11 +86,13 @@ async def test_a_landing_timeout_ends_in_the_autopilots_land(tmp_path):
 
 
 async def test_ardupilot_takes_off_with_nav_takeoff_lands_in_land_and_restores_guid_options(tmp_path):
-    # telemetry_timeout_s below the ~1.9 s of wall time the lockstep mock stands still at the start of the
-    # autopilot's own take-off (we answer no samples then): the wall-clock watchdog must not hand over in that
-    # phase (it did under load with the 2 s of write_mission, and the flight then returned with the mock armed)
+    # From the arming on we answer no samples until the autopilot's own take-off is done, and the lockstep mock
+    # stands still for ~1.9 s of wall time (two of flight_helpers' 1 s graces) before it runs by itself: the
+    # wall-clock watchdog must not hand over then (telemetry_timeout_s below that stall; under load the 2 s of
+    # write_mission did, and the flight returned with the mock armed), and the HEARTBEAT confirming the arming
+    # comes only after the stall plus up to 1 s (mode_s 6, not 3: 1 in 30 flights under a CPU burner took longer)
     mission = load_mission(write_mission(tmp_path, landing={"mode": "descend_then_autopilot"},
-                                         safety={"telemetry_timeout_s": 1.5}))
+                                         safety={"telemetry_timeout_s": 1.5}, timeouts={"mode_s": 6.0}))
     said: list = []
     async with lockstep_mock("ardupilot", lockstep_idle_speed=FAST_IDLE_SPEED) as mock:
         mock.commander.params.set("GUID_OPTIONS", 2)
