@@ -31,5 +31,6 @@ takeoff:
   transit_speed_m_s: 0.8
   settle_s: 2.0
 landing:
-  mode: descend
-  descent_speed_m_s: 0.5
+  mode: descend_then_autopilot   # our descent to 0.5 m, then the autopilot's Land: its land detector decides the
+  descent_speed_m_s: 0.5         # touchdown (our own `descend` to the ground: docs/sitl.md#landing)
+  approach_height_m: 0.5
