@@ -100,9 +100,11 @@ async def test_ardupilot_guided_takeoff_and_attitude_climb_rate(ap):
     await streamer.stop()
     att = await peer.wait("ATTITUDE")
     assert att.roll > 0.1
-    await asyncio.sleep(3.5 / 4.0 + 0.3)
-    att = await peer.wait("ATTITUDE")
-    assert abs(att.roll) < 0.03
+    stopped_ms = att.time_boot_ms
+    # levelled once GUID_TIMEOUT (3 s simulated, 0.75 s wall at --speed 4) has run out: waited for on the mock's own
+    # messages, so a loaded host that runs the mock slower than its pace only makes this take longer
+    att = await peer.wait("ATTITUDE", lambda m: abs(m.roll) < 0.03, timeout=6.0)
+    assert att.time_boot_ms - stopped_ms >= 2900, (att.time_boot_ms, stopped_ms)
     assert abs(await _climb_rate(peer, 0.4)) < 0.2
     assert await peer.command(apm.MAV_CMD_DO_SET_MODE, 1, LAND) == apm.MAV_RESULT_ACCEPTED
     await peer.heartbeat_where(lambda m: m.custom_mode == LAND)
