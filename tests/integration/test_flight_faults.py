@@ -140,8 +140,6 @@ async def test_blackout_autopilot_failsafe_lands_and_we_exit_nonzero(tmp_path):
         mock.commander.params.set("COM_OBL_RC_ACT", 4)      # offboard loss: Hold, then Land
         mock.commander.params.set("COM_FAIL_ACT_T", 1.0)
         runner, task = start_runner(mission, f"udpout://127.0.0.1:{mock.port}")
-        await wait_until(lambda: mock.t_s > start_s - 0.5, 20, "the mock near the blackout")
-        assert runner.stream.core.phase == TRACK
         res = await asyncio.wait_for(task, 40)
         assert not mock.commander.armed and not mock.commander.in_air
         ev = [t for t, text in mock.commander.events if text.startswith("Failsafe activated")]
@@ -155,6 +153,9 @@ async def test_blackout_autopilot_failsafe_lands_and_we_exit_nonzero(tmp_path):
     assert any(e.startswith("handover: ") for e in events), events
     assert any("AUTO.LOITER" in e or "AUTO.LAND" in e for e in events), events
     i_hand = phases.index("handover")
+    # tracking until the blackout, read from the log: a live look at the phase raced the mock, which runs the
+    # blackout's unanswered seconds at its own pace (seen: mock already at 11 s of a 9 s blackout start)
+    assert phases[i_hand - 1] == TRACK, phases[i_hand - 5:i_hand + 1]
     assert all(p == "handover" for p in phases[i_hand:])                       # we never took control back
     assert cols["t_s"][i_hand] == pytest.approx(start_s, abs=0.05)
     assert -cols["z_m"][-1] < 0.1                                                 # logged down to the ground
