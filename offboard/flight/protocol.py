@@ -64,20 +64,13 @@ class Protocol:
         fut = asyncio.get_running_loop().create_future()
         self._acks[cmd.command] = fut
         t_sent = self.clock()
-        timeout_s = self.timeouts.command_s
-        try:
-            for confirmation in range(COMMAND_TRIES):     # a lost command or ACK is sent again (confirmation + 1)
-                self.send(self._message(cmd, confirmation))
-                try:
-                    result = await asyncio.wait_for(asyncio.shield(fut), timeout_s / COMMAND_TRIES)
-                    break
-                except asyncio.TimeoutError:
-                    continue
-            else:
-                raise FlightError(f"{what}: no COMMAND_ACK from the autopilot within {timeout_s:g} s "
-                                  f"({COMMAND_TRIES} tries)" + self.hint())
+        try:    # a lost command or ACK is sent again (confirmation + 1)
+            result = await self._until(fut, lambda confirmation: self._message(cmd, confirmation), COMMAND_TRIES)
         finally:
             self._acks.pop(cmd.command, None)
+        if result is None:
+            raise FlightError(f"{what}: no COMMAND_ACK from the autopilot within {self.timeouts.command_s:g} s "
+                              f"({COMMAND_TRIES} tries)" + self.hint())
         if check and result != mavlink.MAV_RESULT_ACCEPTED:
             await asyncio.sleep(0.15)        # the reason comes as STATUSTEXT right after the ACK
             text = self.telemetry.recent_text(t_sent - 0.05)
@@ -113,14 +106,22 @@ class Protocol:
         """Send msg (up to `tries` times within timeouts.command_s) until the PARAM_VALUE of `name` comes."""
         fut = asyncio.get_running_loop().create_future()
         self._params[name] = fut
-        timeout_s = self.timeouts.command_s
         try:
-            for _ in range(tries):
-                self.send(msg)
-                try:
-                    return await asyncio.wait_for(asyncio.shield(fut), timeout_s / tries)
-                except asyncio.TimeoutError:
-                    continue
-            raise FlightError(f"{failure} within {timeout_s:g} s")
+            value = await self._until(fut, lambda _: msg, tries)
         finally:
             self._params.pop(name, None)
+        if value is None:
+            raise FlightError(f"{failure} within {self.timeouts.command_s:g} s")
+        return value
+
+    async def _until(self, fut: asyncio.Future, message: Callable[[int], object], tries: int):
+        """Send message(attempt) up to `tries` times, evenly within timeouts.command_s, until fut has its answer
+        (returned); None when none came."""
+        timeout_s = self.timeouts.command_s
+        for attempt in range(tries):
+            self.send(message(attempt))
+            try:
+                return await asyncio.wait_for(asyncio.shield(fut), timeout_s / tries)
+            except asyncio.TimeoutError:
+                continue
+        return None
